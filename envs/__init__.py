@@ -1,0 +1,18 @@
+"""The underwater world: a batched TorchRL multi-AUV tracking environment and a scripted expert.
+
+Nothing here imports ``sdamarl``: any TorchRL code can use the world.
+"""
+
+from envs.auv_tracking import AUVTrackingEnv
+from envs.config import SCENARIOS, WorldConfig, build_world_config
+from envs.expert import PursuitExpert
+from envs.sonar import SonarModel
+
+__all__ = [
+    "SCENARIOS",
+    "AUVTrackingEnv",
+    "PursuitExpert",
+    "SonarModel",
+    "WorldConfig",
+    "build_world_config",
+]

@@ -1,0 +1,455 @@
+"""Batched 3-D multi-AUV target-tracking world as a TorchRL ``EnvBase`` (§3, §5.1, §6.1).
+
+``num_envs`` independent worlds are stepped together; every operation inside ``_step`` is a tensor op
+over ``[num_envs, n_agents, ...]`` (the only Python loop runs over physics sub-steps).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from envs import physics
+from envs.assignment import ASSIGNMENTS
+from envs.config import WorldConfig, build_world_config
+from envs.reward import total_reward
+from envs.sonar import SonarModel
+
+#: Sonar feature scale: EM in dB is divided by this and clipped to [-2, 2] in the observation.
+_EM_SCALE_DB = 20.0
+
+
+class AUVTrackingEnv(EnvBase):
+    """Cooperative multi-AUV tracking of constant-velocity targets in an ocean current.
+
+    Args:
+        scenario: ``"2v1"``, ``"4v2"``, ``"6v2"`` or ``"8v3"`` (AUVs v targets); or give counts.
+        n_agents, n_targets: AUV and target counts (instead of a scenario).
+        num_envs: worlds stepped together (the env's ``batch_size``).
+        device: torch device of every tensor.
+        seed: seed of the env's own generator (``set_seed`` reseeds it).
+        **world: any field of :class:`envs.config.WorldConfig` (``max_steps``, ``current_strength``,
+            ``n_obstacles``, ``substeps``, ``compile``...), nested groups as dicts or dotted keys.
+
+    Keys: ``("agents", "observation" | "action" | "reward")``, ``("agents", "info", *)``,
+    ``("targets", "position" | "velocity")`` and root ``done``/``terminated``/``truncated``.
+
+    Example:
+        >>> env = AUVTrackingEnv(scenario="2v1", num_envs=4, seed=0)
+        >>> td = env.rollout(3)
+        >>> td["next", "agents", "reward"].shape
+        torch.Size([4, 3, 2, 1])
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        scenario: str | None = None,
+        n_agents: int | None = None,
+        n_targets: int | None = None,
+        num_envs: int = 1,
+        device: str | torch.device = "cpu",
+        seed: int | None = None,
+        **world,
+    ):
+        cfg = build_world_config(scenario, n_agents, n_targets, **world)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        super().__init__(batch_size=torch.Size([num_envs]), device=torch.device(device))
+        self.cfg: WorldConfig = cfg
+        self.scenario = scenario or f"{cfg.n_agents}v{cfg.n_targets}"
+        self.num_envs = num_envs
+        self.n_agents, self.n_targets, self.n_obstacles = cfg.n_agents, cfg.n_targets, cfg.n_obstacles
+        self.n_neighbours = min(cfg.n_neighbours, cfg.n_agents - 1)
+        self.n_obstacles_observed = min(cfg.n_obstacles_observed, cfg.n_obstacles)
+        self.sonar = SonarModel(cfg.sonar)
+        self.current = physics.DoubleGyreCurrent(cfg.current, cfg.current_strength)
+        self.assign = cfg.assignment if callable(cfg.assignment) else ASSIGNMENTS[cfg.assignment]
+        self.top_speed = cfg.top_speed
+        c = cfg.current
+        self.max_current_speed = cfg.current_strength * (
+            c.gyre_speed * (1 + 2 * c.gyre_epsilon) + c.drift_speed
+        )
+        self._substep = self._make_substep()
+        self._generator = torch.Generator(device=self.device)
+        self._make_spec()
+        self._state: dict[str, torch.Tensor] = {}
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    @property
+    def obs_dim(self) -> int:
+        return 9 + 9 + 7 * (self.n_targets - 1) + 7 * self.n_neighbours + 4 * self.n_obstacles_observed + 1
+
+    def _make_spec(self) -> None:
+        b, n, t = self.num_envs, self.n_agents, self.n_targets
+        dev = self.device
+
+        def vec(*shape):
+            return Unbounded(shape=(b, *shape), device=dev)
+
+        info = Composite(
+            position=vec(n, 3),
+            velocity=vec(n, 3),
+            current=vec(n, 3),
+            distance_to_target=vec(n, 1),
+            normalized_distance=vec(n, 1),
+            assigned_target=Categorical(t, shape=(b, n), device=dev, dtype=torch.long),
+            detected=Binary(n=t, shape=(b, n, t), device=dev, dtype=torch.bool),
+            target_rel_position=vec(n, 3),
+            target_rel_velocity=vec(n, 3),
+            target_velocity=vec(n, 3),
+            neighbour_distance=vec(n, 1),
+            obstacle_distance=vec(n, 1),
+            nearest_obstacle=vec(n, 3),
+            r_pos=vec(n, 1),
+            r_col=vec(n, 1),
+            r_land=vec(n, 1),
+            shape=(b, n),
+            device=dev,
+        )
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=vec(n, self.obs_dim), info=info, shape=(b, n), device=dev
+            ),
+            targets=Composite(position=vec(t, 3), velocity=vec(t, 3), shape=(b, t), device=dev),
+            shape=(b,),
+            device=dev,
+        )
+        self.action_spec = Composite(
+            agents=Composite(
+                action=Bounded(-1.0, 1.0, shape=(b, n, 3), device=dev), shape=(b, n), device=dev
+            ),
+            shape=(b,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=vec(n, 1), shape=(b, n), device=dev), shape=(b,), device=dev
+        )
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev),
+            shape=(b,),
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ seeding / randomness
+    def _set_seed(self, seed: int | None) -> None:
+        self._generator.manual_seed(int(seed) % (2**63))
+
+    def _rand(self, *shape) -> torch.Tensor:
+        return torch.rand(shape, generator=self._generator, device=self.device)
+
+    def _randn(self, *shape) -> torch.Tensor:
+        return torch.randn(shape, generator=self._generator, device=self.device)
+
+    # ------------------------------------------------------------------ reset
+    def _sample_worlds(self) -> dict[str, torch.Tensor]:
+        """Fresh initial states for all worlds (§6.1): targets near the centre, AUVs on a ring."""
+        cfg, b, n, t, m = self.cfg, self.num_envs, self.n_agents, self.n_targets, self.n_obstacles
+        lo, hi = cfg.depth_range
+        # targets: uniform in a disc of radius target_spread, constant velocity
+        r = cfg.target_spread * self._rand(b, t).sqrt()
+        phi = 2 * math.pi * self._rand(b, t)
+        z = lo + (hi - lo) * self._rand(b, t)
+        tgt_pos = torch.stack((r * phi.cos(), r * phi.sin(), z), -1)
+        heading = 2 * math.pi * self._rand(b, t)
+        vz = cfg.target_vertical_speed * (2 * self._rand(b, t) - 1)
+        tgt_vel = torch.stack(
+            (cfg.target_speed * heading.cos(), cfg.target_speed * heading.sin(), vz), -1
+        )
+        # AUVs: evenly spaced on a ring around the targets' centroid, random rotation and jitter
+        centre = tgt_pos.mean(1, keepdim=True)
+        spacing = 2 * math.pi / n
+        ang = (
+            2 * math.pi * self._rand(b, 1)
+            + spacing * torch.arange(n, device=self.device)
+            + 0.25 * spacing * (2 * self._rand(b, n) - 1)
+        )
+        rad = cfg.ring_radius + cfg.ring_jitter * (2 * self._rand(b, n) - 1)
+        z = lo + (hi - lo) * self._rand(b, n)
+        pos = torch.stack((rad * ang.cos(), rad * ang.sin(), z), -1)
+        pos[..., :2] += centre[..., :2]
+        # obstacles: spheres between the ring and the targets
+        rad_o = cfg.ring_radius * (0.15 + 0.7 * self._rand(b, m))
+        ang_o = 2 * math.pi * self._rand(b, m)
+        z_o = lo + (hi - lo) * self._rand(b, m)
+        obs_centre = torch.stack((rad_o * ang_o.cos(), rad_o * ang_o.sin(), z_o), -1)
+        obs_centre[..., :2] += centre[..., :2]
+        rlo, rhi = cfg.obstacle_radius
+        obs_radius = rlo + (rhi - rlo) * self._rand(b, m)
+        # current: random gyre offset and phase, drift heading
+        drift_heading = 2 * math.pi * self._rand(b)
+        drift = torch.zeros(b, 3, device=self.device)
+        drift[:, 0] = cfg.current_strength * cfg.current.drift_speed * drift_heading.cos()
+        drift[:, 1] = cfg.current_strength * cfg.current.drift_speed * drift_heading.sin()
+        state = {
+            "pos": pos,
+            "vel": torch.zeros_like(pos),
+            "tgt_pos": tgt_pos,
+            "tgt_vel": tgt_vel,
+            "obs_centre": obs_centre,
+            "obs_radius": obs_radius,
+            "current_offset": 2 * self._rand(b, 2),
+            "current_drift": drift,
+            "time": cfg.current.gyre_period * self._rand(b, 1),
+            "step": torch.zeros(b, 1, dtype=torch.long, device=self.device),
+            "assigned": self.assign(pos, tgt_pos).to(torch.long),
+        }
+        est_pos, est_vel = self._coordinator_fix(tgt_pos, tgt_vel)
+        state.update(est_pos=est_pos, est_vel=est_vel, est_age=torch.zeros_like(state["time"]))
+        return state
+
+    def _coordinator_fix(self, tgt_pos: torch.Tensor, tgt_vel: torch.Tensor):
+        """Coarse target track of the coordinator (§4.1): truth plus Gaussian fix noise."""
+        cfg = self.cfg
+        est_pos = tgt_pos + cfg.coordinator_noise * self._randn(*tgt_pos.shape)
+        est_vel = tgt_vel + cfg.coordinator_velocity_noise * self._randn(*tgt_vel.shape)
+        return est_pos, est_vel
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        fresh = self._sample_worlds()
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None or not self._state:
+            self._state = fresh
+        else:
+            mask = mask.reshape(self.num_envs)
+            for key, new in fresh.items():
+                m = mask.view(-1, *([1] * (new.dim() - 1)))
+                self._state[key] = torch.where(m, new, self._state[key])
+        out = self._observe(with_reward=False)
+        zeros = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        out.update({"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()})
+        return out
+
+    # ------------------------------------------------------------------ physics
+    def _make_substep(self):
+        cfg = self.cfg
+        dt, inv_m = cfg.dt, 1.0 / cfg.effective_mass
+        drag_c, damping = cfg.drag_constant, cfg.damping
+        lift_c = 0.5 * cfg.water_density * cfg.auv.lift_coefficient * cfg.auv.frontal_area
+        r_auv, k_c, k_s = cfg.auv.collision_radius, cfg.contact_stiffness, cfg.contact_smoothing
+        depth = cfg.seabed_depth
+
+        def substep(pos, vel, current, thrust, extra):
+            """One semi-implicit Euler step: eq3 + eq4 + thrust + contacts, eq5 effective mass."""
+            u_rel = vel - current
+            force = thrust + extra + physics.drag_force(u_rel, drag_c, damping)
+            if lift_c > 0:
+                force = force + physics.lift_force(u_rel, lift_c)
+            fz = physics.boundary_force(pos[..., 2], depth, r_auv, k_c, k_s)
+            force = force + torch.stack((torch.zeros_like(fz), torch.zeros_like(fz), fz), -1)
+            vel = vel + (dt * inv_m) * force
+            return pos + dt * vel, vel
+
+        if cfg.compile:
+            try:
+                return torch.compile(substep, dynamic=False, fullgraph=True)
+            except Exception as err:  # pragma: no cover - depends on the toolchain
+                warnings.warn(f"torch.compile unavailable ({err}); using eager physics", stacklevel=2)
+        return substep
+
+    def _contact_worlds(self, pos: torch.Tensor, vel: torch.Tensor):
+        """Worlds where any contact force can exceed the soft-plus tail during this decision.
+
+        Relative reach over one decision is bounded by ``2 T (v_bound)``; beyond ``gap > 15 k`` the
+        soft-plus force is below ``F_contact k e^-15`` (3e-5 N by default), which we neglect.
+        """
+        cfg = self.cfg
+        speed = torch.linalg.vector_norm(vel, dim=-1).amax().item() if vel.numel() else 0.0
+        reach = 1.5 * cfg.decision_period * (max(speed, self.top_speed) + self.max_current_speed)
+        tail = 15 * cfg.contact_smoothing
+        r = cfg.auv.collision_radius
+        auv_worlds = obstacle_worlds = None
+        if self.n_agents > 1:
+            d = torch.cdist(pos, pos)
+            d = d + torch.eye(self.n_agents, device=self.device) * 1e9
+            near = (d.amin((-1, -2)) < 2 * r + tail + 2 * reach).nonzero().squeeze(-1)
+            auv_worlds = near if near.numel() else None
+        if self.n_obstacles > 0:
+            st = self._state
+            gap = torch.cdist(pos, st["obs_centre"]) - st["obs_radius"].unsqueeze(1) - r
+            near = (gap.amin((-1, -2)) < tail + reach).nonzero().squeeze(-1)
+            obstacle_worlds = near if near.numel() else None
+        return auv_worlds, obstacle_worlds
+
+    def _contact_force(self, pos: torch.Tensor, auv_worlds, obstacle_worlds) -> torch.Tensor:
+        cfg = self.cfg
+        extra = torch.zeros_like(pos)
+        r, k_c, k_s = cfg.auv.collision_radius, cfg.contact_stiffness, cfg.contact_smoothing
+        if auv_worlds is not None:
+            f = physics.pairwise_contact_force(pos[auv_worlds], r, k_c, k_s)
+            extra.index_add_(0, auv_worlds, f)
+        if obstacle_worlds is not None:
+            st = self._state
+            f = physics.sphere_contact_force(
+                pos[obstacle_worlds], st["obs_centre"][obstacle_worlds],
+                st["obs_radius"][obstacle_worlds], r, k_c, k_s,
+            )
+            extra.index_add_(0, obstacle_worlds, f)
+        return extra
+
+    def _current_at(self, pos: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        if self.cfg.current_strength == 0:
+            return torch.zeros_like(pos)
+        st = self._state
+        return self.current(pos, t, st["current_offset"], st["current_drift"])
+
+    def _advance(self, action: torch.Tensor) -> None:
+        cfg, st = self.cfg, self._state
+        thrust = physics.thrust_force(action, cfg.auv.max_thrust)
+        pos, vel, t = st["pos"], st["vel"], st["time"]
+        auv_worlds, obstacle_worlds = self._contact_worlds(pos, vel)
+        contacts = auv_worlds is not None or obstacle_worlds is not None
+        no_contact = torch.zeros_like(pos)
+        current = self._current_at(pos, t)
+        for k in range(cfg.substeps):
+            if k and cfg.current_update == "substep":
+                current = self._current_at(pos, t + k * cfg.dt)
+            extra = self._contact_force(pos, auv_worlds, obstacle_worlds) if contacts else no_contact
+            pos, vel = self._substep(pos, vel, current, thrust, extra)
+        st["pos"], st["vel"] = pos, vel
+        st["time"] = t + cfg.decision_period
+        st["tgt_pos"] = st["tgt_pos"] + cfg.decision_period * st["tgt_vel"]  # constant velocity
+        st["step"] = st["step"] + 1
+        # coordinator: dead-reckon its track, take a fresh fix every coordinator_period decisions
+        fix_pos, fix_vel = self._coordinator_fix(st["tgt_pos"], st["tgt_vel"])
+        fix = (st["step"] % cfg.coordinator_period == 0).unsqueeze(-1)  # [B, 1, 1]
+        dr_pos = st["est_pos"] + cfg.decision_period * st["est_vel"]
+        st["est_pos"] = torch.where(fix, fix_pos, dr_pos)
+        st["est_vel"] = torch.where(fix, fix_vel, st["est_vel"])
+        st["est_age"] = torch.where(fix.squeeze(-1), 0.0, st["est_age"] + 1)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(("agents", "action"))
+        expected = (self.num_envs, self.n_agents, 3)
+        if tuple(action.shape) != expected:
+            raise ValueError(f"action shape {tuple(action.shape)} is not allowed: expected {expected}")
+        if not torch.isfinite(action).all():
+            raise ValueError("action contains NaN or inf; actions must be finite values in [-1, 1]")
+        self._advance(action.to(self.device, torch.float32).clamp(-1.0, 1.0))
+        out = self._observe(with_reward=True)
+        truncated = self._state["step"] >= self.cfg.max_steps
+        terminated = torch.zeros_like(truncated)  # no terminal states: the time limit truncates
+        out.update({"done": truncated | terminated, "terminated": terminated, "truncated": truncated})
+        return out
+
+    # ------------------------------------------------------------------ sensing, observation, reward
+    def _observe(self, with_reward: bool) -> TensorDict:
+        cfg, st = self.cfg, self._state
+        b, n, t = self.num_envs, self.n_agents, self.n_targets
+        pos, vel = st["pos"], st["vel"]
+        scale, vscale = cfg.ring_radius, self.top_speed
+        current = self._current_at(pos, st["time"])
+
+        # targets relative to every AUV, assigned target first (§4.1 scheduling)
+        order = torch.argsort(
+            (torch.arange(t, device=self.device) != st["assigned"].unsqueeze(-1)).to(torch.int8),
+            dim=-1, stable=True,
+        )  # [B, N, T]: assigned index first, the others in index order
+        rel_all = st["tgt_pos"].unsqueeze(1) - pos.unsqueeze(2)  # [B, N, T, 3]
+        relv_all = st["tgt_vel"].unsqueeze(1) - vel.unsqueeze(2)
+        rng = torch.linalg.vector_norm(rel_all, dim=-1)  # [B, N, T]
+        em = self.sonar.excess_margin(rng, self._generator)  # eq1
+        detected = em > 0
+        idx3 = order.unsqueeze(-1).expand(b, n, t, 3)
+        rel, relv = rel_all.gather(2, idx3), relv_all.gather(2, idx3)
+        det, em_o = detected.gather(2, order), em.gather(2, order)
+
+        # belief about the assigned target: own sonar if detected, else the coordinator's track
+        a_idx = st["assigned"].unsqueeze(-1).expand(b, n, 3)
+        est_rel = st["est_pos"].gather(1, a_idx) - pos
+        est_relv = st["est_vel"].gather(1, a_idx) - vel
+        d0 = det[..., :1]
+        belief_rel = torch.where(d0, rel[:, :, 0], est_rel)
+        belief_relv = torch.where(d0, relv[:, :, 0], est_relv)
+        d_t = rng.gather(2, st["assigned"].unsqueeze(-1))  # [B, N, 1] true distance
+        detf = det.float()
+        em_feat = torch.where(det, (em_o / _EM_SCALE_DB).clamp(-2, 2), 0.0)
+        age = st["est_age"].view(b, 1, 1).expand(b, n, 1) / cfg.coordinator_period
+        parts = [
+            pos / scale, vel / vscale, current / vscale,
+            belief_rel / scale, belief_relv / vscale, detf[..., :1], em_feat[..., :1],
+            torch.where(d0, 0.0, age),
+        ]
+        if t > 1:  # other targets: sonar contacts only, masked when not detected
+            m = det[..., 1:].unsqueeze(-1)
+            parts += [
+                torch.where(m, rel[:, :, 1:] / scale, 0.0).flatten(2),
+                torch.where(m, relv[:, :, 1:] / vscale, 0.0).flatten(2),
+                detf[..., 1:],
+            ]
+
+        # neighbours
+        if n > 1:
+            diff = pos.unsqueeze(1) - pos.unsqueeze(2)  # [B, N, N, 3]: p_j - p_i
+            dist = torch.linalg.vector_norm(diff, dim=-1)
+            dist = dist + torch.diag(torch.full((n,), float("inf"), device=self.device))
+            d_a = dist.amin(-1, keepdim=True)
+        else:
+            d_a = torch.full((b, n, 1), float("inf"), device=self.device)
+        if self.n_neighbours > 0:
+            nd, ni = dist.topk(self.n_neighbours, dim=-1, largest=False)  # [B, N, K]
+            ni3 = ni.unsqueeze(-1).expand(-1, -1, -1, 3)
+            nrel = diff.gather(2, ni3)
+            nrelv = (vel.unsqueeze(1) - vel.unsqueeze(2)).gather(2, ni3)
+            parts += [
+                (nrel / scale).flatten(2), (nrelv / vscale).flatten(2),
+                torch.exp(-nd / cfg.reward.auv_margin),
+            ]
+
+        # obstacles (known landmarks)
+        if self.n_obstacles > 0:
+            odiff = st["obs_centre"].unsqueeze(1) - pos.unsqueeze(2)  # [B, N, M, 3]
+            gap = torch.linalg.vector_norm(odiff, dim=-1) - st["obs_radius"].unsqueeze(1)
+            d_l, near_i = gap.min(-1, keepdim=True)
+            near_obstacle = odiff.gather(2, near_i.unsqueeze(-1).expand(-1, -1, -1, 3)).squeeze(2)
+            od, oi = gap.topk(self.n_obstacles_observed, dim=-1, largest=False)
+            orel = odiff.gather(2, oi.unsqueeze(-1).expand(-1, -1, -1, 3))
+            parts += [(orel / scale).flatten(2), torch.exp(-od.clamp_min(0) / cfg.reward.obstacle_margin)]
+        else:
+            d_l = torch.full((b, n, 1), float("inf"), device=self.device)
+            near_obstacle = torch.zeros(b, n, 3, device=self.device)
+        parts.append((st["step"].float() / cfg.max_steps).view(b, 1, 1).expand(b, n, 1))
+        obs = torch.cat(parts, -1)
+
+        reward, terms = total_reward(d_t, d_a, d_l, cfg.reward, scale)
+        t_idx = st["assigned"].unsqueeze(-1).expand(b, n, 3)
+        info = {
+            "position": pos,
+            "velocity": vel,
+            "current": current,
+            "distance_to_target": d_t,
+            "normalized_distance": d_t / scale,
+            "assigned_target": st["assigned"],
+            "detected": detected,
+            "target_rel_position": belief_rel,
+            "target_rel_velocity": belief_relv,
+            "target_velocity": st["tgt_vel"].gather(1, t_idx),
+            "neighbour_distance": d_a,
+            "obstacle_distance": d_l,
+            "nearest_obstacle": near_obstacle,
+            **terms,
+        }
+        agents = {"observation": obs, "info": info}
+        if with_reward:
+            agents["reward"] = reward
+        return TensorDict(
+            {
+                "agents": TensorDict(agents, batch_size=(b, n)),
+                "targets": TensorDict(
+                    {"position": st["tgt_pos"], "velocity": st["tgt_vel"]}, batch_size=(b, t)
+                ),
+            },
+            batch_size=(b,),
+            device=self.device,
+        )
