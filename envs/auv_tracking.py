@@ -7,7 +7,6 @@ over ``[num_envs, n_agents, ...]`` (the only Python loop runs over physics sub-s
 from __future__ import annotations
 
 import math
-import warnings
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -17,6 +16,7 @@ from torchrl.envs import EnvBase
 from envs import physics
 from envs.assignment import ASSIGNMENTS
 from envs.config import WorldConfig, build_world_config
+from envs.integrator import make_substeps
 from envs.reward import total_reward
 from envs.sonar import SonarModel
 
@@ -76,7 +76,7 @@ class AUVTrackingEnv(EnvBase):
         self.max_current_speed = cfg.current_strength * (
             c.gyre_speed * (1 + 2 * c.gyre_epsilon) + c.drift_speed
         )
-        self._substep = self._make_substep()
+        self._substeps = make_substeps(cfg, self.current)
         self._generator = torch.Generator(device=self.device)
         self._make_spec()
         self._state: dict[str, torch.Tensor] = {}
@@ -232,71 +232,27 @@ class AUVTrackingEnv(EnvBase):
         return out
 
     # ------------------------------------------------------------------ physics
-    def _make_substep(self):
-        cfg = self.cfg
-        dt, inv_m = cfg.dt, 1.0 / cfg.effective_mass
-        drag_c, damping = cfg.drag_constant, cfg.damping
-        lift_c = 0.5 * cfg.water_density * cfg.auv.lift_coefficient * cfg.auv.frontal_area
-        r_auv, k_c, k_s = cfg.auv.collision_radius, cfg.contact_stiffness, cfg.contact_smoothing
-        depth = cfg.seabed_depth
+    def _contact_worlds(self, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor | None:
+        """Indices of the worlds where an AUV-AUV or obstacle contact can matter this decision.
 
-        def substep(pos, vel, current, thrust, extra):
-            """One semi-implicit Euler step: eq3 + eq4 + thrust + contacts, eq5 effective mass."""
-            u_rel = vel - current
-            force = thrust + extra + physics.drag_force(u_rel, drag_c, damping)
-            if lift_c > 0:
-                force = force + physics.lift_force(u_rel, lift_c)
-            fz = physics.boundary_force(pos[..., 2], depth, r_auv, k_c, k_s)
-            force = force + torch.stack((torch.zeros_like(fz), torch.zeros_like(fz), fz), -1)
-            vel = vel + (dt * inv_m) * force
-            return pos + dt * vel, vel
-
-        if cfg.compile:
-            try:
-                return torch.compile(substep, dynamic=False, fullgraph=True)
-            except Exception as err:  # pragma: no cover - depends on the toolchain
-                warnings.warn(f"torch.compile unavailable ({err}); using eager physics", stacklevel=2)
-        return substep
-
-    def _contact_worlds(self, pos: torch.Tensor, vel: torch.Tensor):
-        """Worlds where any contact force can exceed the soft-plus tail during this decision.
-
-        Relative reach over one decision is bounded by ``2 T (v_bound)``; beyond ``gap > 15 k`` the
-        soft-plus force is below ``F_contact k e^-15`` (3e-5 N by default), which we neglect.
+        Over one decision an AUV moves less than ``reach = 1.5 T (max(|v|, v_top) + |c|_max)``; once
+        the gap exceeds ``15 k`` the soft-plus force is below ``F_contact k e^-15`` (3e-5 N by
+        default), which is neglected. ``None`` when no world is near a contact.
         """
-        cfg = self.cfg
-        speed = torch.linalg.vector_norm(vel, dim=-1).amax().item() if vel.numel() else 0.0
+        cfg, st = self.cfg, self._state
+        speed = torch.linalg.vector_norm(vel, dim=-1).amax().item()
         reach = 1.5 * cfg.decision_period * (max(speed, self.top_speed) + self.max_current_speed)
         tail = 15 * cfg.contact_smoothing
         r = cfg.auv.collision_radius
-        auv_worlds = obstacle_worlds = None
+        near = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         if self.n_agents > 1:
-            d = torch.cdist(pos, pos)
-            d = d + torch.eye(self.n_agents, device=self.device) * 1e9
-            near = (d.amin((-1, -2)) < 2 * r + tail + 2 * reach).nonzero().squeeze(-1)
-            auv_worlds = near if near.numel() else None
+            d = torch.cdist(pos, pos) + 1e9 * torch.eye(self.n_agents, device=self.device)
+            near |= (d - 2 * r).flatten(1).amin(-1) < tail + 2 * reach
         if self.n_obstacles > 0:
-            st = self._state
             gap = torch.cdist(pos, st["obs_centre"]) - st["obs_radius"].unsqueeze(1) - r
-            near = (gap.amin((-1, -2)) < tail + reach).nonzero().squeeze(-1)
-            obstacle_worlds = near if near.numel() else None
-        return auv_worlds, obstacle_worlds
-
-    def _contact_force(self, pos: torch.Tensor, auv_worlds, obstacle_worlds) -> torch.Tensor:
-        cfg = self.cfg
-        extra = torch.zeros_like(pos)
-        r, k_c, k_s = cfg.auv.collision_radius, cfg.contact_stiffness, cfg.contact_smoothing
-        if auv_worlds is not None:
-            f = physics.pairwise_contact_force(pos[auv_worlds], r, k_c, k_s)
-            extra.index_add_(0, auv_worlds, f)
-        if obstacle_worlds is not None:
-            st = self._state
-            f = physics.sphere_contact_force(
-                pos[obstacle_worlds], st["obs_centre"][obstacle_worlds],
-                st["obs_radius"][obstacle_worlds], r, k_c, k_s,
-            )
-            extra.index_add_(0, obstacle_worlds, f)
-        return extra
+            near |= gap.flatten(1).amin(-1) < tail + reach
+        idx = near.nonzero().squeeze(-1)
+        return idx if idx.numel() else None
 
     def _current_at(self, pos: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         if self.cfg.current_strength == 0:
@@ -306,17 +262,36 @@ class AUVTrackingEnv(EnvBase):
 
     def _advance(self, action: torch.Tensor) -> None:
         cfg, st = self.cfg, self._state
-        thrust = physics.thrust_force(action, cfg.auv.max_thrust)
+        thrust = physics.thrust_force(action, cfg.auv.max_thrust).unbind(-1)
         pos, vel, t = st["pos"], st["vel"], st["time"]
-        auv_worlds, obstacle_worlds = self._contact_worlds(pos, vel)
-        contacts = auv_worlds is not None or obstacle_worlds is not None
-        no_contact = torch.zeros_like(pos)
-        current = self._current_at(pos, t)
-        for k in range(cfg.substeps):
-            if k and cfg.current_update == "substep":
-                current = self._current_at(pos, t + k * cfg.dt)
-            extra = self._contact_force(pos, auv_worlds, obstacle_worlds) if contacts else no_contact
-            pos, vel = self._substep(pos, vel, current, thrust, extra)
+        offset, drift = st["current_offset"], st["current_drift"]
+        near = self._contact_worlds(pos, vel)
+        start = tuple(c.contiguous() for c in (*pos.unbind(-1), *vel.unbind(-1)))
+        held = None
+        if cfg.current_update == "decision" and cfg.current_strength > 0:
+            held = self.current.velocity_xy(start[0], start[1], t, offset, drift)
+        state, done = start, 0
+        while done < cfg.substeps:  # free flight of every world, in fused chunks
+            n = min(cfg.compile_chunk, cfg.substeps - done)
+            state = self._substeps(state, thrust, t + done * cfg.dt, offset, drift, held, n)
+            done += n
+        pos, vel = torch.stack(state[:3], -1), torch.stack(state[3:], -1)
+        if near is not None:  # worlds near a contact: redo them with contact forces
+            sub = tuple(c[near] for c in start)
+            obstacles = None
+            if self.n_obstacles > 0:
+                obstacles = (*st["obs_centre"][near].unbind(-1), st["obs_radius"][near])
+            sub_held = None if held is None else tuple(h[near] for h in held)
+            sub_thrust, sub_t = tuple(f[near] for f in thrust), t[near]
+            done = 0
+            while done < cfg.substeps:
+                n = min(cfg.compile_chunk, cfg.substeps - done)
+                sub = self._substeps(
+                    sub, sub_thrust, sub_t + done * cfg.dt, offset[near], drift[near], sub_held, n,
+                    obstacles=obstacles, auv_contact=self.n_agents > 1,
+                )
+                done += n
+            pos[near], vel[near] = torch.stack(sub[:3], -1), torch.stack(sub[3:], -1)
         st["pos"], st["vel"] = pos, vel
         st["time"] = t + cfg.decision_period
         st["tgt_pos"] = st["tgt_pos"] + cfg.decision_period * st["tgt_vel"]  # constant velocity

@@ -97,8 +97,8 @@ class WorldConfig:
     target_spread: float = 200.0  # m, targets start within this radius of the ring centre
     target_speed: float = 0.5  # m/s, constant horizontal speed of the targets
     target_vertical_speed: float = 0.02  # m/s, max |v_z| of the targets
-    depth_range: tuple[float, float] = (-150.0, -50.0)  # m, start depths (z up, surface at 0)
-    seabed_depth: float = 300.0  # m, seabed at z = -seabed_depth
+    depth_range: tuple[float, float] = (-250.0, -100.0)  # m, start depths (z up, surface at 0)
+    seabed_depth: float = 400.0  # m, seabed at z = -seabed_depth
     n_obstacles: int = 4
     obstacle_radius: tuple[float, float] = (30.0, 80.0)  # m
     current_strength: float = 1.0  # scales the whole current field, 0 turns it off
@@ -111,7 +111,8 @@ class WorldConfig:
     coordinator_noise: float = 50.0  # m, SD of a coordinator position fix
     coordinator_velocity_noise: float = 0.1  # m/s, SD of its velocity estimate
     assignment: str = "greedy"  # target assignment rule, see envs.assignment.ASSIGNMENTS
-    compile: bool = False  # torch.compile the physics sub-step (eager fallback on failure)
+    compile_physics: bool = False  # torch.compile the fused sub-steps (eager fallback on failure)
+    compile_chunk: int = 10  # sub-steps unrolled into one compiled graph
     auv: AUVParams = field(default_factory=AUVParams)
     sonar: SonarParams = field(default_factory=SonarParams)
     current: CurrentParams = field(default_factory=CurrentParams)
@@ -241,7 +242,9 @@ def validate_world_config(cfg: WorldConfig) -> None:
          f"one of {sorted(ASSIGNMENTS)} or a callable")
     need(cfg.current_update in ("substep", "decision"), "current_update", cfg.current_update,
          "one of 'substep', 'decision'")
-    need(isinstance(cfg.compile, bool), "compile", cfg.compile, "must be True or False")
+    need(isinstance(cfg.compile_physics, bool), "compile_physics", cfg.compile_physics,
+         "must be True or False")
+    positive_int("compile_chunk", cfg.compile_chunk)
     a = cfg.auv
     for name in ("mass", "length", "diameter", "drag_coefficient", "max_thrust", "collision_radius"):
         v = getattr(a, name)

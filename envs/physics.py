@@ -12,33 +12,46 @@ import torch.nn.functional as F
 
 from envs.config import CurrentParams
 
-_TINY = 1e-12
-
-
 def drag_force(u_rel: torch.Tensor, drag_constant: float, damping: float) -> torch.Tensor:
     """eq3 quadratic drag plus Table 1's linear damping, against the flow-relative velocity.
 
     ``F = -c (|u| + D * 1 m/s) u`` with ``c = rho C_D A / 2``: the linear part equals ``D`` times the
     quadratic part at 1 m/s, so quadratic drag dominates at cruise speed (ratio D/|u|).
     """
-    speed = torch.linalg.vector_norm(u_rel, dim=-1, keepdim=True)
-    return -drag_constant * (speed + damping) * u_rel
+    return torch.stack(hydro_force_components(*u_rel.unbind(-1), drag_constant, damping, 0.0), -1)
 
 
 def lift_force(u_rel: torch.Tensor, lift_constant: float) -> torch.Tensor:
     """eq4 lift ``|F_L| = rho C_L A |u|^2 / 2``, perpendicular to the flow, in its vertical plane.
 
-    Direction: the unit vertical with its component along the flow removed (``z - (z.u)u``
+    Direction: the unit vertical with its component along the flow removed (``z - (z.u^)u^``,
     normalised); zero when the flow is vertical. ``lift_constant = rho C_L A / 2``.
     """
-    speed2 = (u_rel * u_rel).sum(-1, keepdim=True)
-    uz = u_rel[..., 2:3]
-    horizontal = torch.sqrt((speed2 - uz * uz).clamp_min(0.0))  # h = |u_xy|
-    ez = torch.zeros_like(u_rel)
-    ez[..., 2] = 1.0
-    direction = speed2 * ez - uz * u_rel  # |u|^2 (z - (z.u^) u^), norm |u| h
-    scale = lift_constant * torch.sqrt(speed2) / horizontal.clamp_min(_TINY)
-    return torch.where(horizontal > 1e-9, scale * direction, 0.0)
+    return torch.stack(hydro_force_components(*u_rel.unbind(-1), 0.0, 0.0, lift_constant), -1)
+
+
+def hydro_force_components(
+    ux: torch.Tensor,
+    uy: torch.Tensor,
+    uz: torch.Tensor,
+    drag_constant: float,
+    damping: float,
+    lift_constant: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Drag (eq3 + linear damping) plus lift (eq4) on component tensors: the fused kernel's form.
+
+    With ``s = |u|`` and ``h = |u_xy|``, lift is ``L s / h * (-uz ux, -uz uy, h^2)``: magnitude
+    ``L s^2``, orthogonal to ``u``, in the vertical plane containing ``u``.
+    """
+    h2 = ux * ux + uy * uy
+    speed = torch.sqrt(h2 + uz * uz)
+    drag = -drag_constant * (speed + damping)
+    fx, fy, fz = drag * ux, drag * uy, drag * uz
+    if lift_constant:
+        h = torch.sqrt(h2)
+        k = torch.where(h > 1e-9, lift_constant * speed / h.clamp_min(1e-9), 0.0)
+        fx, fy, fz = fx - k * uz * ux, fy - k * uz * uy, fz + k * h2
+    return fx, fy, fz
 
 
 def thrust_force(action: torch.Tensor, max_thrust: float) -> torch.Tensor:
@@ -59,13 +72,19 @@ def pairwise_contact_force(
 
     ``pos`` is ``[..., N, 3]``; returns ``[..., N, 3]``.
     """
-    diff = pos.unsqueeze(-2) - pos.unsqueeze(-3)  # [..., N, N, 3]: p_a - p_b
-    dist = torch.linalg.vector_norm(diff, dim=-1, keepdim=True)
-    sigma = soft_penetration(dist - 2 * radius, smoothing)
-    n = pos.shape[-2]
-    not_self = ~torch.eye(n, dtype=torch.bool, device=pos.device).unsqueeze(-1)
-    f = stiffness * sigma * diff / dist.clamp_min(1e-6)
-    return torch.where(not_self, f, 0.0).sum(-2)
+    return torch.stack(
+        pairwise_contact_components(*pos.unbind(-1), radius, stiffness, smoothing), -1
+    )
+
+
+def pairwise_contact_components(x, y, z, radius: float, stiffness: float, smoothing: float):
+    """``pairwise_contact_force`` on component tensors ``[..., N]`` (the self-pair adds 0)."""
+    dx = x.unsqueeze(-1) - x.unsqueeze(-2)  # [..., N, N]: p_a - p_b
+    dy = y.unsqueeze(-1) - y.unsqueeze(-2)
+    dz = z.unsqueeze(-1) - z.unsqueeze(-2)
+    d = torch.sqrt(dx * dx + dy * dy + dz * dz)
+    f = stiffness * soft_penetration(d - 2 * radius, smoothing) / d.clamp_min(1e-6)
+    return (f * dx).sum(-1), (f * dy).sum(-1), (f * dz).sum(-1)
 
 
 def sphere_contact_force(
@@ -77,10 +96,23 @@ def sphere_contact_force(
     smoothing: float,
 ) -> torch.Tensor:
     """eq_force against spherical obstacles: ``pos [..., N, 3]``, ``centres [..., M, 3]``."""
-    diff = pos.unsqueeze(-2) - centres.unsqueeze(-3)  # [..., N, M, 3]
-    dist = torch.linalg.vector_norm(diff, dim=-1, keepdim=True)
-    sigma = soft_penetration(dist - radii.unsqueeze(-2).unsqueeze(-1) - auv_radius, smoothing)
-    return (stiffness * sigma * diff / dist.clamp_min(1e-6)).sum(-2)
+    comps = sphere_contact_components(
+        *pos.unbind(-1), *centres.unbind(-1), radii, auv_radius, stiffness, smoothing
+    )
+    return torch.stack(comps, -1)
+
+
+def sphere_contact_components(
+    x, y, z, cx, cy, cz, radii, auv_radius: float, stiffness: float, smoothing: float
+):
+    """``sphere_contact_force`` on components: AUVs ``[..., N]``, obstacles ``[..., M]``."""
+    dx = x.unsqueeze(-1) - cx.unsqueeze(-2)  # [..., N, M]
+    dy = y.unsqueeze(-1) - cy.unsqueeze(-2)
+    dz = z.unsqueeze(-1) - cz.unsqueeze(-2)
+    d = torch.sqrt(dx * dx + dy * dy + dz * dz)
+    gap = d - radii.unsqueeze(-2) - auv_radius
+    f = stiffness * soft_penetration(gap, smoothing) / d.clamp_min(1e-6)
+    return (f * dx).sum(-1), (f * dy).sum(-1), (f * dz).sum(-1)
 
 
 def boundary_force(
@@ -108,16 +140,25 @@ class DoubleGyreCurrent:
         self.omega = 2 * math.pi / params.gyre_period
         self.strength = strength
 
-    def __call__(
-        self, pos: torch.Tensor, t: torch.Tensor, offset: torch.Tensor, drift: torch.Tensor
-    ) -> torch.Tensor:
-        """``pos [B, N, 3]``, ``t [B, 1]`` (s), ``offset [B, 2]``, ``drift [B, 3]`` -> ``[B, N, 3]``."""
-        big_x = pos[..., 0] / self.scale + offset[..., :1]
-        big_y = pos[..., 1] / self.scale + offset[..., 1:2]
+    def velocity_xy(
+        self, x: torch.Tensor, y: torch.Tensor, t: torch.Tensor, offset: torch.Tensor,
+        drift: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Horizontal current ``(u, v)`` at ``x, y [B, N]``, time ``t [B, 1]`` (s); ``offset [B, 2]``,
+        ``drift [B, 3]``."""
+        big_x = x / self.scale + offset[..., :1]
+        big_y = y / self.scale + offset[..., 1:2]
         e = self.eps * torch.sin(self.omega * t)  # [B, 1]
         f = e * big_x * big_x + (1 - 2 * e) * big_x
         dfdx = 2 * e * big_x + 1 - 2 * e
         pa = math.pi * self.amplitude
         u = -pa * torch.sin(math.pi * f) * torch.cos(math.pi * big_y)
         v = pa * torch.cos(math.pi * f) * torch.sin(math.pi * big_y) * dfdx
-        return torch.stack((u, v, torch.zeros_like(u)), -1) + drift.unsqueeze(-2)
+        return u + drift[..., :1], v + drift[..., 1:2]
+
+    def __call__(
+        self, pos: torch.Tensor, t: torch.Tensor, offset: torch.Tensor, drift: torch.Tensor
+    ) -> torch.Tensor:
+        """``pos [B, N, 3]``, ``t [B, 1]`` (s), ``offset [B, 2]``, ``drift [B, 3]`` -> ``[B, N, 3]``."""
+        u, v = self.velocity_xy(pos[..., 0], pos[..., 1], t, offset, drift)
+        return torch.stack((u, v, torch.zeros_like(u)), -1)

@@ -1,0 +1,112 @@
+"""Agent-steps per second of the AUV world against VMAS navigation, in one run.
+
+    python recipes/bench_env.py                      # full table (idle machine!)
+    python recipes/bench_env.py --sizes 64 1024 --repeats 3 --steps 20 --no-vmas
+
+For every scenario and batch size: (a) raw ``env.step`` with random actions, (b) ``env.rollout``
+with the scripted expert, eager and (``--compile``) compiled physics; and VMAS ``navigation``
+(lidar on, as shipped) with the same worlds and agents. Median of ``--repeats`` timed runs of
+``--steps`` decisions after one warm-up run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from envs import AUVTrackingEnv, PursuitExpert  # noqa: E402
+
+
+def _median_rate(run, agent_steps: int, repeats: int) -> float:
+    run()  # warm-up (and compilation)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return agent_steps / statistics.median(times)
+
+
+def bench_ours(scenario: str, b: int, steps: int, repeats: int, compile_: bool, mode: str) -> float:
+    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile=compile_, max_steps=10**6)
+    n = env.n_agents
+    if mode == "step":
+        td = env.reset()
+        action = 2 * torch.rand(b, n, 3, generator=torch.Generator().manual_seed(0)) - 1
+
+        def run():
+            nonlocal td
+            for _ in range(steps):
+                td.set(("agents", "action"), action)
+                td = env.step(td)["next"]
+    else:
+        expert = PursuitExpert(env)
+
+        def run():
+            env.rollout(steps, expert, break_when_any_done=False)
+
+    return _median_rate(run, b * n * steps, repeats)
+
+
+def bench_vmas(n_agents: int, b: int, steps: int, repeats: int) -> float:
+    import vmas
+
+    env = vmas.make_env("navigation", num_envs=b, n_agents=n_agents, device="cpu",
+                        continuous_actions=True, seed=0)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    actions = [2 * torch.rand(b, 2, generator=gen) - 1 for _ in range(n_agents)]
+
+    def run():
+        for _ in range(steps):
+            env.step(actions)
+
+    return _median_rate(run, b * n_agents * steps, repeats)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--scenarios", nargs="+", default=["2v1", "8v3"])
+    p.add_argument("--sizes", nargs="+", type=int, default=[1, 64, 1024, 4096])
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=True,
+                   help="also time the torch.compile'd physics sub-step")
+    p.add_argument("--vmas", action=argparse.BooleanOptionalAction, default=True)
+    args = p.parse_args(argv)
+    torch.manual_seed(0)
+
+    cols = ["scenario", "worlds", "agents", "step eager", "rollout eager"]
+    if args.compile:
+        cols += ["step compiled", "rollout compiled"]
+    if args.vmas:
+        cols += ["VMAS nav", "best step / VMAS"]
+    print(f"agent-steps/s, median of {args.repeats} x {args.steps} decisions "
+          f"({torch.get_num_threads()} threads)")
+    print(" | ".join(f"{c:>16}" for c in cols))
+    for scenario in args.scenarios:
+        for b in args.sizes:
+            env = AUVTrackingEnv(scenario=scenario, num_envs=1)
+            row = [scenario, b, env.n_agents]
+            rates = [bench_ours(scenario, b, args.steps, args.repeats, False, m)
+                     for m in ("step", "rollout")]
+            if args.compile:
+                rates += [bench_ours(scenario, b, args.steps, args.repeats, True, m)
+                          for m in ("step", "rollout")]
+            row += [f"{r:.3g}" for r in rates]
+            if args.vmas:
+                v = bench_vmas(env.n_agents, b, args.steps, args.repeats)
+                best_step = max(rates[0], rates[2] if args.compile else 0.0)
+                row += [f"{v:.3g}", f"{best_step / v:.2f}"]
+            print(" | ".join(f"{str(c):>16}" for c in row), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""Tracking-quality labels (Algorithm 1, eq30–eq34b) and the harvest rule (Algorithm 2).
+
+Everything is vectorised over any leading dims (worlds, time) and over agents: positions are
+``[..., N, D]`` tensors and labels are ``[..., N]`` booleans.
+
+Choices the paper leaves open (see ``docs/replay_and_labels.md``):
+
+* Moving targets, eq33: the distance *before* the step is measured to the target where it was
+  before the step, the distance *after* the step to where it is after the step,
+  ``||p_curr - target_curr|| < ||p_prev - target_prev||``. The direction of eq30/eq32 uses the
+  target before the step (what the agent could aim at when it acted).
+* The boundary ``||Δp|| == eps_min`` gives label 0 (eq31 asks for ``>``).
+* Zero-length vectors (no move, or an agent sitting on its target) give ``aligned = 0``, never NaN.
+* Harvest threshold: ``max(1, floor(N * min_ratio))`` valid agents, so N < 3 still needs one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+
+__all__ = [
+    "QualityLabeller",
+    "harvest_mask",
+    "harvest_threshold",
+    "labels_from_tensordict",
+    "quality_labels",
+]
+
+POSITION_KEY = ("agents", "info", "position")
+NEXT_POSITION_KEY = ("next", "agents", "info", "position")
+ASSIGNED_KEY = ("agents", "info", "assigned_target")
+TARGETS_KEY = ("targets", "position")
+NEXT_TARGETS_KEY = ("next", "targets", "position")
+LABEL_KEY = ("agents", "quality_label")
+HARVEST_KEY = "harvest"
+
+
+def _check_params(eps_min: float, theta_threshold: float) -> None:
+    if not (math.isfinite(eps_min) and eps_min > 0):
+        raise ValueError(f"eps_min must be a finite number > 0 (eq31), got eps_min={eps_min!r}")
+    if not (0.0 < theta_threshold < math.pi / 2):
+        raise ValueError(
+            "theta_threshold must be in radians in the open interval (0, pi/2) (eq34a), "
+            f"got theta_threshold={theta_threshold!r}"
+        )
+
+
+def _check_ratio(min_ratio: float) -> None:
+    if not (0.0 <= min_ratio <= 1.0):
+        raise ValueError(f"min_ratio must be in [0, 1] (Alg. 2 uses 1/3), got {min_ratio!r}")
+
+
+def quality_labels(
+    p_prev: torch.Tensor,
+    p_curr: torch.Tensor,
+    target_prev: torch.Tensor,
+    target_curr: torch.Tensor,
+    eps_min: float,
+    theta_threshold: float,
+) -> torch.Tensor:
+    """Per-agent quality label ``L_i`` of Algorithm 1.
+
+    Args:
+        p_prev, p_curr: agent positions before / after the step, ``[..., N, D]``.
+        target_prev, target_curr: position of each agent's target before / after the step,
+            broadcastable to ``[..., N, D]``.
+        eps_min: minimum displacement (same unit as positions), > 0 (eq31).
+        theta_threshold: angular tolerance in radians, in (0, pi/2) (eq34a).
+
+    Returns:
+        bool tensor ``[..., N]``: ``valid`` of eq34b.
+    """
+    _check_params(eps_min, theta_threshold)
+    try:
+        shape = torch.broadcast_shapes(
+            p_prev.shape, p_curr.shape, target_prev.shape, target_curr.shape
+        )
+    except RuntimeError as err:
+        raise ValueError(
+            "positions must broadcast to one shape [..., N, D]; got p_prev "
+            f"{tuple(p_prev.shape)}, p_curr {tuple(p_curr.shape)}, target_prev "
+            f"{tuple(target_prev.shape)}, target_curr {tuple(target_curr.shape)}"
+        ) from err
+    if len(shape) < 2:
+        raise ValueError(f"positions must have shape [..., N, D], got {tuple(shape)}")
+
+    dp = p_curr - p_prev  # eq30, actual movement
+    dp_target = target_prev - p_prev  # eq30, desired direction
+    n_dp = torch.linalg.vector_norm(dp, dim=-1)
+    n_target = torch.linalg.vector_norm(dp_target, dim=-1)
+
+    moved = n_dp > eps_min  # eq31 (Alg. 1 lines 4-6: smaller moves get L_i = 0)
+    denom = (n_dp * n_target).clamp_min(torch.finfo(n_dp.dtype).tiny)
+    cos = (dp * dp_target).sum(-1) / denom  # eq32
+    aligned = (cos > math.cos(theta_threshold)) & (n_dp > 0) & (n_target > 0)  # eq34a
+    d_curr = torch.linalg.vector_norm(p_curr - target_curr, dim=-1)
+    d_prev = torch.linalg.vector_norm(p_prev - target_prev, dim=-1)
+    converge = d_curr < d_prev  # eq33, target taken at each time (moving targets)
+    return (moved & aligned & converge).expand(shape[:-1])  # eq34b
+
+
+def _gather_targets(targets: torch.Tensor, assigned: torch.Tensor) -> torch.Tensor:
+    """``targets [..., T, D]`` and ``assigned [..., N]`` → each agent's target ``[..., N, D]``."""
+    idx = assigned.unsqueeze(-1).expand(*assigned.shape, targets.shape[-1])
+    return targets.gather(-2, idx)
+
+
+def labels_from_tensordict(
+    td: TensorDictBase, eps_min: float, theta_threshold: float
+) -> torch.Tensor:
+    """Labels of Algorithm 1 from a collected TensorDict of any batch shape.
+
+    Reads ``("agents","info","position")``, ``("next","agents","info","position")``,
+    ``("agents","info","assigned_target")``, ``("targets","position")`` and
+    ``("next","targets","position")``. Each agent is judged against the target it was assigned
+    when it acted (the assignment before the step), at both times.
+
+    Returns:
+        bool tensor ``td.batch_size + (N,)``.
+    """
+    needed = (POSITION_KEY, NEXT_POSITION_KEY, ASSIGNED_KEY, TARGETS_KEY, NEXT_TARGETS_KEY)
+    missing = [k for k in needed if td.get(k, None) is None]
+    if missing:
+        raise KeyError(f"labels_from_tensordict needs keys {needed}; missing {missing}")
+    assigned = td.get(ASSIGNED_KEY).long()
+    targets = td.get(TARGETS_KEY)
+    n_targets = targets.shape[-2]
+    if assigned.numel() and (assigned.min() < 0 or assigned.max() >= n_targets):
+        raise ValueError(
+            f"assigned_target must be in [0, {n_targets - 1}] (T={n_targets} targets), got "
+            f"values in [{int(assigned.min())}, {int(assigned.max())}]"
+        )
+    return quality_labels(
+        td.get(POSITION_KEY),
+        td.get(NEXT_POSITION_KEY),
+        _gather_targets(targets, assigned),
+        _gather_targets(td.get(NEXT_TARGETS_KEY), assigned),
+        eps_min,
+        theta_threshold,
+    )
+
+
+def harvest_threshold(n_agents: int, min_ratio: float = 1.0 / 3.0) -> int:
+    """Valid agents needed to harvest a step: ``max(1, floor(N * min_ratio))`` (Alg. 2)."""
+    _check_ratio(min_ratio)
+    if n_agents < 1:
+        raise ValueError(f"n_agents must be >= 1, got {n_agents}")
+    # the tiny slack keeps e.g. 6 * (1/3) from flooring to 1 on rounding error
+    return max(1, math.floor(n_agents * min_ratio + 1e-9))
+
+
+def harvest_mask(labels: torch.Tensor, min_ratio: float = 1.0 / 3.0) -> torch.Tensor:
+    """Alg. 2 line 10: a step is harvested when enough of its N agents are valid.
+
+    Args:
+        labels: bool ``[..., N]`` from :func:`quality_labels`.
+        min_ratio: minimum share of valid agents (paper: 1/3); at least one agent is required,
+            so for N < 3 (where ``floor(N/3) = 0``) not every step is harvested.
+
+    Returns:
+        bool tensor ``[...]``.
+    """
+    if labels.ndim < 1:
+        raise ValueError("labels must have shape [..., N], got a scalar")
+    k = harvest_threshold(labels.shape[-1], min_ratio)
+    return labels.to(torch.long).sum(-1) >= k
+
+
+@dataclass
+class QualityLabeller:
+    """Algorithm 1 + the harvest rule of Algorithm 2, applied to collected TensorDicts.
+
+    Defaults: ``eps_min = 2 m`` is about a tenth of what an AUV at top speed covers in one
+    decision period of the default world (2.46 m/s x 8 s) and above what a 0.25 m/s current
+    drifts it; ``theta_threshold = pi/6`` (30 deg). The paper gives no values: tune per world.
+    """
+
+    eps_min: float = 2.0
+    theta_threshold: float = math.pi / 6
+    min_ratio: float = 1.0 / 3.0
+
+    def __post_init__(self) -> None:
+        _check_params(self.eps_min, self.theta_threshold)
+        _check_ratio(self.min_ratio)
+
+    def __call__(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Writes ``("agents","quality_label")`` ``[*B, N]`` and ``"harvest"`` ``[*B]`` into
+        ``td`` (in place) and returns ``(labels, harvest)``."""
+        labels = labels_from_tensordict(td, self.eps_min, self.theta_threshold)
+        harvest = harvest_mask(labels, self.min_ratio)
+        td.set(LABEL_KEY, labels)
+        td.set(HARVEST_KEY, harvest)
+        return labels, harvest

@@ -1,0 +1,476 @@
+"""SDA-MARL loss modules (paper eq23–eq29 and contribution 3), TorchRL ``LossModule`` subclasses.
+
+- :class:`DiffusionActorLoss` — eq23–eq26: L = L_BC + η·L_Q for the diffusion policy.
+- :class:`TwinQLoss` — eq27–eq29: twin critics with a min-over-critics, max-over-candidates target;
+  candidates from a diffusion policy (:class:`DiffusionCandidates`) or a target DDPG actor (TD3).
+- :class:`BCRegularisedActorLoss` — DDPG actor: −Q(s, π(s)) + λ‖π(s) − a_diff(s)‖².
+
+Every forward returns a TensorDict of scalar ``loss_*`` terms (sum them to back-propagate) plus
+diagnostics without the prefix. Critic parameters are used detached in the actor losses, so the
+critic gets no gradient from them. Build optimisers from the parameter TensorDicts
+(``loss.actor_network_params`` / ``loss.qvalue_network_params``), not ``loss.parameters()``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import distance_loss
+
+from sdamarl.diffusion import SAMPLERS, DiffusionActor, DiffusionPolicy
+from sdamarl.networks import ACTION_KEY, OBS_KEY, q_values
+
+__all__ = ["BCRegularisedActorLoss", "DiffusionActorLoss", "DiffusionCandidates", "TwinQLoss"]
+
+Candidates = Callable[[Tensor], Tensor]  # next obs [*B, N, O] -> joint actions [K, *B, N, A]
+
+
+def _check_coef(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+        math.isfinite(value) and value >= 0
+    ):
+        raise ValueError(f"{name} must be a finite float >= 0, got {value!r}")
+    return float(value)
+
+
+def _policy_of(actor: DiffusionPolicy | DiffusionActor) -> DiffusionPolicy:
+    policy = actor.module if isinstance(actor, DiffusionActor) else actor
+    if not isinstance(policy, DiffusionPolicy):
+        name = type(actor).__name__
+        raise ValueError(f"expected a DiffusionPolicy or DiffusionActor, got {name}")
+    return policy
+
+
+def _sample_actions(
+    policy: DiffusionPolicy, obs: Tensor, sampler: str, steps: int | None,
+    generator: torch.Generator | None,
+) -> Tensor:
+    if sampler == "ddim":
+        return policy.ddim_sample(obs, steps, generator=generator)
+    return policy.sample(obs, generator=generator, steps=steps)
+
+
+class DiffusionCandidates:
+    """Candidate set 𝒜 of eq29 from a (EMA) diffusion policy: ``obs [*B,N,O] → [K,*B,N,A]``.
+
+    Candidate j is a joint action of all agents (one reverse chain per candidate, batched).
+    Runs under ``no_grad``. Not an ``nn.Module``: the policy stays outside the loss parameters.
+    """
+
+    def __init__(
+        self,
+        policy: DiffusionPolicy | DiffusionActor,
+        num_candidates: int = 10,
+        sampler: str = "ddpm",
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        if isinstance(num_candidates, bool) or not isinstance(num_candidates, int) or (
+            num_candidates < 1
+        ):
+            raise ValueError(f"num_candidates must be an int >= 1, got {num_candidates!r}")
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; allowed: {SAMPLERS}")
+        self.policy = _policy_of(policy)
+        self.num_candidates, self.sampler, self.steps = num_candidates, sampler, steps
+        self.generator = generator
+
+    @torch.no_grad()
+    def __call__(self, obs: Tensor) -> Tensor:
+        obs_k = obs.unsqueeze(0).expand(self.num_candidates, *obs.shape)
+        return _sample_actions(self.policy, obs_k, self.sampler, self.steps, self.generator)
+
+
+class DiffusionActorLoss(LossModule):
+    r"""Q-guided diffusion behaviour cloning (eq23–eq26, Diffusion-QL).
+
+    .. math::
+        \mathcal{L} = \underbrace{\mathbb{E}\,\|\epsilon - \epsilon_\theta(\sqrt{\bar\alpha_t}a +
+        \sqrt{1-\bar\alpha_t}\epsilon, t, s)\|^2}_{L_{BC}\ (eq24, eq25)}
+        + \eta\,\underbrace{\left(-\frac{\mathbb{E}[Q_i(s, \pi_\theta(s))]}
+        {\mathbb{E}|Q_{3-i}(s, \pi_\theta(s))|_{\text{detached}} + \varepsilon}\right)}
+        _{L_Q\ (eq26)}
+
+    i is drawn uniformly from {1, 2} at each call (``q_index`` fixes it; 0-based: 0 → Q_1).
+    π_θ(s) is a DDPM sample; gradient flows through the whole reverse chain or its last
+    ``grad_steps`` steps. Critic parameters are used detached: the critic gets no gradient.
+    ``eta=0`` is pure BC (no sampling). ``normalize_q=False`` drops the divisor (plain eq26).
+
+    Random draws, in order, from ``generator``: t, ε (unless passed to :meth:`forward`), i,
+    x_T, then the per-step noise of the chain.
+
+    Example:
+        >>> from sdamarl.diffusion import make_diffusion_policy
+        >>> from sdamarl.networks import make_twin_critic
+        >>> pol = make_diffusion_policy(n_agents=2, obs_dim=4, T=3, hidden=8)
+        >>> loss = DiffusionActorLoss(pol, make_twin_critic(2, 4, hidden=8), eta=1.0)
+        >>> td = TensorDict({("agents", "observation"): torch.randn(6, 2, 4),
+        ...                  ("agents", "action"): torch.rand(6, 2, 3) * 2 - 1}, [6])
+        >>> out = loss(td)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_bc', 'loss_q']
+        >>> (out["loss_bc"] + out["loss_q"]).backward()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read from the batch.
+
+        Attributes:
+            observation: per-agent observation ``[*B, N, O]``.
+            action: replay action ``[*B, N, A]`` (BC target).
+        """
+
+        observation: NestedKey = OBS_KEY
+        action: NestedKey = ACTION_KEY
+
+    tensor_keys: _AcceptedKeys
+    actor_network: DiffusionPolicy
+    actor_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+    qvalue_network: TensorDictModule
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: DiffusionPolicy | DiffusionActor,
+        qvalue_network: TensorDictModule,
+        *,
+        eta: float = 1.0,
+        grad_steps: int | None = None,
+        q_index: int | None = None,
+        normalize_q: bool = True,
+        q_norm_eps: float = 1e-6,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        self._in_keys = None
+        super().__init__()
+        policy = _policy_of(actor_network)
+        self.eta = _check_coef("eta", eta)
+        self.q_norm_eps = _check_coef("q_norm_eps", q_norm_eps)
+        self.grad_steps = policy._check_grad_steps(grad_steps)
+        if q_index not in (None, 0, 1) or isinstance(q_index, bool):
+            raise ValueError(f"q_index must be None, 0 (Q_1) or 1 (Q_2), got {q_index!r}")
+        self.q_index, self.normalize_q, self.generator = q_index, normalize_q, generator
+        self.convert_to_functional(policy, "actor_network")
+        self.convert_to_functional(qvalue_network, "qvalue_network")
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            self._in_keys = [self.tensor_keys.observation, self.tensor_keys.action]
+        return self._in_keys
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_bc", "loss_q", "q_mean", "q_scale", "q_index"]
+
+    def forward(
+        self, tensordict: TensorDictBase, *, t: Tensor | None = None, noise: Tensor | None = None
+    ) -> TensorDict:
+        """``t``/``noise``: optional fixed BC timesteps and noise (see ``loss_bc``)."""
+        obs = tensordict.get(self.tensor_keys.observation)
+        action = tensordict.get(self.tensor_keys.action)
+        policy = self.actor_network
+        zero = obs.new_zeros(())
+        with self.actor_network_params.to_module(policy):
+            loss_bc = policy.loss_bc(obs, action, t=t, noise=noise, generator=self.generator)
+            if self.eta == 0.0:
+                return TensorDict({"loss_bc": loss_bc, "loss_q": zero, "q_mean": zero,
+                                   "q_scale": zero, "q_index": zero.long()}, batch_size=[])
+            i = self.q_index
+            if i is None:
+                i = int(torch.randint(2, (1,), generator=self.generator))
+            a_pi = policy.sample(obs, generator=self.generator, grad_steps=self.grad_steps)
+        with self.qvalue_network_params.detach().to_module(self.qvalue_network):
+            q = q_values(self.qvalue_network, obs, a_pi)  # [*B, N, 2]
+        q_i, q_other = q[..., i], q[..., 1 - i]
+        scale = q_other.abs().mean().detach() + self.q_norm_eps if self.normalize_q else 1.0
+        loss_q = -q_i.mean() / scale  # eq26 (Diffusion-QL normalisation)
+        return TensorDict(
+            {"loss_bc": loss_bc, "loss_q": self.eta * loss_q, "q_mean": q_i.mean().detach(),
+             "q_scale": torch.as_tensor(scale, dtype=obs.dtype).detach(),
+             "q_index": torch.tensor(i)},
+            batch_size=[],
+        )
+
+
+class TwinQLoss(LossModule):
+    r"""Twin-critic TD loss with a max-over-candidates backup (eq27–eq29).
+
+    .. math::
+        y = r + \gamma (1 - d)\, \min_{k\in\{1,2\}} \max_{a_j\in\mathcal{A}}
+        Q_k^{\text{target}}(s', a_j), \qquad
+        \mathcal{L} = \mathbb{E}(Q_1(s,a) - y)^2 + \mathbb{E}(Q_2(s,a) - y)^2
+
+    per agent (each agent's reward and its own Q_k; the max over the K joint candidates is taken
+    per agent and per critic, then the min over the two critics). d is ``terminated`` only:
+    truncated transitions bootstrap.
+
+    The candidate set comes from exactly one of:
+
+    - ``candidates``: a callable ``next_obs [*B,N,O] → [K,*B,N,A]``, e.g.
+      :class:`DiffusionCandidates` on the EMA diffusion policy (K = 10 in Diffusion-QL);
+    - ``actor_network``: a DDPG actor (TensorDictModule); its target copy gives K = 1 candidate,
+      plus optional TD3 target smoothing noise clip(N(0, σ²), ±c), clamped to [-1, 1].
+
+    Target parameters: ``convert_to_functional(..., create_target_params=True)`` for the critic
+    (and the actor when given), so ``SoftUpdate(loss, tau=...)`` updates them. Writes the per-sample
+    ``|Q − y|`` (mean over agents and critics) to ``tensordict[priority]`` for prioritised replay.
+
+    Example:
+        >>> from sdamarl.networks import make_ddpg_actor, make_twin_critic
+        >>> from torchrl.objectives import SoftUpdate
+        >>> loss = TwinQLoss(make_twin_critic(2, 4, hidden=8),
+        ...                  actor_network=make_ddpg_actor(2, 4, hidden=8), gamma=0.95)
+        >>> updater = SoftUpdate(loss, tau=0.01)
+        >>> td = TensorDict({("agents", "observation"): torch.randn(6, 2, 4),
+        ...                  ("agents", "action"): torch.rand(6, 2, 3) * 2 - 1,
+        ...                  ("next", "agents", "observation"): torch.randn(6, 2, 4),
+        ...                  ("next", "agents", "reward"): torch.randn(6, 2, 1),
+        ...                  ("next", "terminated"): torch.zeros(6, 1, dtype=torch.bool)}, [6])
+        >>> out = loss(td)
+        >>> out["loss_qvalue"].backward(); updater.step()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read from the batch (next-step keys are read under ``"next"``).
+
+        Attributes:
+            observation: per-agent observation ``[*B, N, O]``.
+            action: taken action ``[*B, N, A]``.
+            reward: per-agent reward ``("next", reward)``, ``[*B, N, 1]``.
+            terminated: ``("next", terminated)``, ``[*B, 1]`` (or ``[*B, N, 1]``).
+            priority: where ``|Q − y|`` per sample is written.
+        """
+
+        observation: NestedKey = OBS_KEY
+        action: NestedKey = ACTION_KEY
+        reward: NestedKey = ("agents", "reward")
+        terminated: NestedKey = "terminated"
+        priority: NestedKey = "td_error"
+
+    tensor_keys: _AcceptedKeys
+    qvalue_network: TensorDictModule
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+    actor_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        qvalue_network: TensorDictModule,
+        candidates: Candidates | None = None,
+        *,
+        actor_network: TensorDictModule | None = None,
+        gamma: float = 0.95,
+        policy_noise: float = 0.0,
+        noise_clip: float = 0.5,
+        loss_function: str = "l2",
+        generator: torch.Generator | None = None,
+    ) -> None:
+        self._in_keys = None
+        super().__init__()
+        if (candidates is None) == (actor_network is None):
+            raise ValueError("give exactly one of candidates (callable) or actor_network")
+        if candidates is not None and not callable(candidates):
+            raise ValueError(f"candidates must be callable, got {type(candidates).__name__}")
+        if not (isinstance(gamma, (int, float)) and 0.0 <= gamma <= 1.0):
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        if loss_function not in ("l2", "l1", "smooth_l1"):
+            raise ValueError(f"loss_function must be 'l2', 'l1' or 'smooth_l1', got "
+                             f"{loss_function!r}")
+        self.gamma, self.loss_function, self.generator = float(gamma), loss_function, generator
+        self.policy_noise = _check_coef("policy_noise", policy_noise)
+        self.noise_clip = _check_coef("noise_clip", noise_clip)
+        self.__dict__["_candidates"] = candidates  # not registered: not part of the loss params
+        self.convert_to_functional(qvalue_network, "qvalue_network", create_target_params=True)
+        if actor_network is not None:
+            self.convert_to_functional(actor_network, "actor_network", create_target_params=True)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            k = self.tensor_keys
+            self._in_keys = [k.observation, k.action, ("next", k.observation),
+                             ("next", k.reward), ("next", k.terminated)]
+        return self._in_keys
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_qvalue", "q_mean", "target_mean"]
+
+    def _actor_candidates(self, next_obs: Tensor) -> Tensor:
+        actor = self.actor_network
+        td = TensorDict({actor.in_keys[0]: next_obs}, batch_size=next_obs.shape[:-2])
+        with self.target_actor_network_params.to_module(actor):
+            a = actor(td).get(actor.out_keys[0])
+        if self.policy_noise > 0:  # TD3 target policy smoothing
+            eps = torch.randn(a.shape, generator=self.generator, device=a.device, dtype=a.dtype)
+            eps = (eps * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
+            a = (a + eps).clamp(-1.0, 1.0)
+        return a.unsqueeze(0)
+
+    @torch.no_grad()
+    def target_value(self, tensordict: TensorDictBase) -> Tensor:
+        """y of eq29, ``[*B, N, 1]``."""
+        k = self.tensor_keys
+        next_obs = tensordict.get(("next", k.observation))
+        reward = tensordict.get(("next", k.reward))
+        term = tensordict.get(("next", k.terminated)).to(reward.dtype)
+        while term.dim() < reward.dim():
+            term = term.unsqueeze(-2)  # [*B, 1] -> [*B, 1, 1], broadcast over agents
+        fn = self._candidates
+        cand = self._actor_candidates(next_obs) if fn is None else fn(next_obs)
+        if cand.dim() != next_obs.dim() + 1 or cand.shape[1:-1] != next_obs.shape[:-1]:
+            dims = ", ".join(map(str, next_obs.shape[:-1]))
+            raise ValueError(f"candidates must have shape [K, {dims}, A], got {tuple(cand.shape)}")
+        obs_k = next_obs.unsqueeze(0).expand(cand.shape[0], *next_obs.shape)
+        with self.target_qvalue_network_params.to_module(self.qvalue_network):
+            q = q_values(self.qvalue_network, obs_k, cand)  # [K, *B, N, 2]
+        q_next = q.max(dim=0).values.min(dim=-1, keepdim=True).values  # eq29: min_k max_j
+        return reward + self.gamma * (1.0 - term) * q_next
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        y = self.target_value(tensordict)
+        obs, action = tensordict.get(k.observation), tensordict.get(k.action)
+        with self.qvalue_network_params.to_module(self.qvalue_network):
+            q = q_values(self.qvalue_network, obs, action)  # [*B, N, 2]
+        y2 = y.expand_as(q)
+        per_elem = distance_loss(q, y2, self.loss_function)  # eq28
+        loss = per_elem.mean(dim=tuple(range(per_elem.dim() - 1))).sum()  # eq27: L_Q1 + L_Q2
+        td_error = (q - y2).abs().detach().mean(dim=(-1, -2))
+        if td_error.shape == tensordict.batch_size:
+            tensordict.set(k.priority, td_error)
+        return TensorDict({"loss_qvalue": loss, "q_mean": q.mean().detach(),
+                           "target_mean": y.mean()}, batch_size=[])
+
+
+class BCRegularisedActorLoss(LossModule):
+    r"""DDPG actor loss with a diffusion behaviour-cloning term (paper contribution 3).
+
+    .. math::
+        \mathcal{L} = -\mathbb{E}[Q(s, \pi(s))] + \lambda\,\mathbb{E}\|\pi(s) - a_{diff}(s)\|^2
+
+    Q is the first critic head (``q_head="first"``, default), or ``"min"`` / ``"mean"`` of the
+    twins. ‖·‖² sums over action dims, 𝔼 averages over samples and agents. a_diff is sampled from
+    ``diffusion_policy`` (the EMA policy, or any callable obs → action) without gradient; the
+    critic is used detached. ``bc_coef=0`` is the plain MADDPG actor loss.
+
+    Example:
+        >>> from sdamarl.networks import make_ddpg_actor, make_twin_critic
+        >>> from sdamarl.diffusion import make_diffusion_policy
+        >>> loss = BCRegularisedActorLoss(make_ddpg_actor(2, 4, hidden=8),
+        ...     make_twin_critic(2, 4, hidden=8),
+        ...     make_diffusion_policy(2, 4, T=3, hidden=8), bc_coef=0.5)
+        >>> td = TensorDict({("agents", "observation"): torch.randn(6, 2, 4)}, [6])
+        >>> out = loss(td)
+        >>> (out["loss_q"] + out["loss_bc_reg"]).backward()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys read from the batch.
+
+        Attributes:
+            observation: per-agent observation ``[*B, N, O]``.
+        """
+
+        observation: NestedKey = OBS_KEY
+
+    tensor_keys: _AcceptedKeys
+    actor_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+    qvalue_network: TensorDictModule
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: TensorDictModule,
+        diffusion_policy: DiffusionPolicy | DiffusionActor | Callable[[Tensor], Tensor] | None
+        = None,
+        *,
+        bc_coef: float = 1.0,
+        q_head: str = "first",
+        diffusion_sampler: str = "ddpm",
+        diffusion_steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        self._in_keys = None
+        super().__init__()
+        self.bc_coef = _check_coef("bc_coef", bc_coef)
+        if q_head not in ("first", "min", "mean"):
+            raise ValueError(f"q_head must be 'first', 'min' or 'mean', got {q_head!r}")
+        if diffusion_sampler not in SAMPLERS:
+            raise ValueError(f"unknown diffusion_sampler {diffusion_sampler!r}; allowed: "
+                             f"{SAMPLERS}")
+        if self.bc_coef > 0 and diffusion_policy is None:
+            raise ValueError(f"bc_coef={bc_coef} > 0 needs a diffusion_policy")
+        if isinstance(diffusion_policy, DiffusionActor):
+            diffusion_policy = diffusion_policy.module
+        self.q_head, self.generator = q_head, generator
+        self.diffusion_sampler, self.diffusion_steps = diffusion_sampler, diffusion_steps
+        self.__dict__["_diffusion"] = diffusion_policy  # not registered: EMA model stays outside
+        self.convert_to_functional(actor_network, "actor_network")
+        self.convert_to_functional(qvalue_network, "qvalue_network")
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            self._in_keys = [self.tensor_keys.observation]
+        return self._in_keys
+
+    @property
+    def out_keys(self) -> list[str]:
+        return ["loss_q", "loss_bc_reg", "q_mean", "bc_mse"]
+
+    @torch.no_grad()
+    def _diffusion_action(self, obs: Tensor) -> Tensor:
+        diff = self._diffusion
+        if isinstance(diff, DiffusionPolicy):
+            return _sample_actions(diff, obs, self.diffusion_sampler, self.diffusion_steps,
+                                   self.generator)
+        return diff(obs)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        obs = tensordict.get(self.tensor_keys.observation)
+        actor = self.actor_network
+        td = TensorDict({actor.in_keys[0]: obs}, batch_size=obs.shape[:-2])
+        with self.actor_network_params.to_module(actor):
+            a = actor(td).get(actor.out_keys[0])
+        with self.qvalue_network_params.detach().to_module(self.qvalue_network):
+            q2 = q_values(self.qvalue_network, obs, a)
+        q = {"first": lambda: q2[..., 0], "min": lambda: q2.min(-1).values,
+             "mean": lambda: q2.mean(-1)}[self.q_head]()
+        loss_q = -q.mean()
+        if self.bc_coef > 0:
+            bc_mse = (a - self._diffusion_action(obs)).pow(2).sum(-1).mean()
+        else:
+            bc_mse = obs.new_zeros(())
+        return TensorDict({"loss_q": loss_q, "loss_bc_reg": self.bc_coef * bc_mse,
+                           "q_mean": q.mean().detach(), "bc_mse": bc_mse.detach()},
+                          batch_size=[])

@@ -1,0 +1,156 @@
+"""DDPG actors and twin centralised critics built on :class:`torchrl.modules.MultiAgentMLP`.
+
+Key layout (one agent group ``"agents"``): observations ``("agents", "observation")``
+``[*B, N, obs_dim]``, actions ``("agents", "action")`` ``[*B, N, act_dim]`` in [-1, 1], twin Q
+values ``("agents", "state_action_value")`` ``[*B, N, 2]`` (last dim = Q_1, Q_2).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+from torchrl.modules import MultiAgentMLP
+
+OBS_KEY: tuple[str, str] = ("agents", "observation")
+ACTION_KEY: tuple[str, str] = ("agents", "action")
+Q_KEY: tuple[str, str] = ("agents", "state_action_value")
+
+__all__ = [
+    "ACTION_KEY",
+    "OBS_KEY",
+    "Q_KEY",
+    "TwinQNet",
+    "make_ddpg_actor",
+    "make_twin_critic",
+    "q_values",
+]
+
+
+def _check_sizes(**sizes: int) -> None:
+    for name, val in sizes.items():
+        if isinstance(val, bool) or not isinstance(val, int) or val <= 0:
+            raise ValueError(f"{name} must be a positive int, got {val!r}")
+
+
+def make_ddpg_actor(
+    n_agents: int,
+    obs_dim: int,
+    act_dim: int = 3,
+    hidden: int = 256,
+    depth: int = 2,
+    share_params: bool = False,
+    device: torch.device | str | None = None,
+    activation_class: type[nn.Module] = nn.ReLU,
+    observation_key: NestedKey = OBS_KEY,
+    action_key: NestedKey = ACTION_KEY,
+) -> TensorDictModule:
+    """Deterministic decentralised actors μ_i(o_i) = tanh(MLP_i(o_i)), one per agent.
+
+    >>> actor = make_ddpg_actor(n_agents=2, obs_dim=4, hidden=8)
+    >>> td = TensorDict({("agents", "observation"): torch.zeros(5, 2, 4)}, batch_size=[5])
+    >>> actor(td)["agents", "action"].shape
+    torch.Size([5, 2, 3])
+    """
+    _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden, depth=depth)
+    mlp = MultiAgentMLP(
+        n_agent_inputs=obs_dim, n_agent_outputs=act_dim, n_agents=n_agents, centralised=False,
+        share_params=share_params, depth=depth, num_cells=hidden,
+        activation_class=activation_class, device=device,
+    )
+    return TensorDictModule(nn.Sequential(mlp, nn.Tanh()), in_keys=[observation_key],
+                            out_keys=[action_key])
+
+
+class TwinQNet(nn.Module):
+    """Two independent Q networks (Q_1, Q_2), ``(obs [*B,N,O], action [*B,N,A]) → [*B,N,2]``.
+
+    ``centralised=True``: Q_k of agent k sees every agent's (o, a). With ``ego_first`` (default)
+    the joint input of agent k is ordered k, k+1, ..., k−1 (cyclic) and fed to a decentralised
+    MultiAgentMLP, so even shared parameters give agent-specific values (TorchRL's
+    ``centralised=True, share_params=True`` returns the same Q for every agent, which cannot fit
+    per-agent rewards). ``ego_first=False`` uses MultiAgentMLP(centralised=True) as is.
+    ``centralised=False``: each agent's Q sees only its own (o_k, a_k).
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        act_dim: int = 3,
+        hidden: int = 256,
+        depth: int = 2,
+        share_params: bool = True,
+        centralised: bool = True,
+        ego_first: bool = True,
+        activation_class: type[nn.Module] = nn.ReLU,
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden,
+                     depth=depth)
+        self.n_agents, self.centralised, self.ego_first = n_agents, centralised, ego_first
+        d = obs_dim + act_dim
+        rolled = centralised and ego_first
+        kwargs = dict(
+            n_agent_inputs=n_agents * d if rolled else d, n_agent_outputs=1, n_agents=n_agents,
+            centralised=centralised and not ego_first, share_params=share_params, depth=depth,
+            num_cells=hidden, activation_class=activation_class, device=device,
+        )
+        self.q1 = MultiAgentMLP(**kwargs)
+        self.q2 = MultiAgentMLP(**kwargs)
+
+    def forward(self, obs: Tensor, action: Tensor) -> Tensor:
+        x = torch.cat([obs, action], dim=-1)
+        if self.centralised and self.ego_first:
+            n = self.n_agents
+            ar = torch.arange(n, device=x.device)
+            idx = (ar[:, None] + ar[None, :]) % n  # row k: agents k, k+1, ... (cyclic)
+            x = x[..., idx, :].flatten(-2)  # [*B, N, N*(O+A)]
+        return torch.cat([self.q1(x), self.q2(x)], dim=-1)
+
+
+def make_twin_critic(
+    n_agents: int,
+    obs_dim: int,
+    act_dim: int = 3,
+    hidden: int = 256,
+    depth: int = 2,
+    share_params: bool = True,
+    centralised: bool = True,
+    device: torch.device | str | None = None,
+    ego_first: bool = True,
+    activation_class: type[nn.Module] = nn.ReLU,
+    observation_key: NestedKey = OBS_KEY,
+    action_key: NestedKey = ACTION_KEY,
+    value_key: NestedKey = Q_KEY,
+) -> TensorDictModule:
+    """Twin (clipped double-Q, eq27) critics as a TensorDictModule, see :class:`TwinQNet`.
+
+    >>> critic = make_twin_critic(n_agents=2, obs_dim=4, hidden=8)
+    >>> q_values(critic, torch.zeros(5, 2, 4), torch.zeros(5, 2, 3)).shape
+    torch.Size([5, 2, 2])
+    """
+    net = TwinQNet(n_agents, obs_dim, act_dim, hidden=hidden, depth=depth,
+                   share_params=share_params, centralised=centralised, ego_first=ego_first,
+                   activation_class=activation_class, device=device)
+    return TensorDictModule(net, in_keys=[observation_key, action_key], out_keys=[value_key])
+
+
+def q_values(critic: TensorDictModule, observation: Tensor, action: Tensor) -> Tensor:
+    """Q(s, a) for arbitrary tensors ``[*B, N, O]``, ``[*B, N, A]`` (any leading dims, e.g. a
+    candidate dim ``[K, B, N, A]`` with the observation expanded) → ``[*B, N, 2]``.
+
+    Uses the critic's own in/out keys, so parameters swapped in with ``params.to_module(critic)``
+    are honoured.
+    """
+    obs_key, act_key = critic.in_keys[0], critic.in_keys[1]
+    if observation.shape[:-1] != action.shape[:-1]:
+        raise ValueError(
+            f"observation {tuple(observation.shape)} and action {tuple(action.shape)} must share "
+            "all dims but the last"
+        )
+    td = TensorDict({obs_key: observation, act_key: action}, batch_size=observation.shape[:-2])
+    return critic(td).get(critic.out_keys[0])
