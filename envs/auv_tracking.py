@@ -180,7 +180,7 @@ class AUVTrackingEnv(EnvBase):
         pos = torch.stack((rad * ang.cos(), rad * ang.sin(), z), -1)
         pos[..., :2] += centre[..., :2]
         # obstacles: spheres between the ring and the targets
-        rad_o = cfg.ring_radius * (0.15 + 0.7 * self._rand(b, m))
+        rad_o = cfg.ring_radius * (0.15 + 0.6 * self._rand(b, m))
         ang_o = 2 * math.pi * self._rand(b, m)
         z_o = lo + (hi - lo) * self._rand(b, m)
         obs_centre = torch.stack((rad_o * ang_o.cos(), rad_o * ang_o.sin(), z_o), -1)
@@ -232,27 +232,37 @@ class AUVTrackingEnv(EnvBase):
         return out
 
     # ------------------------------------------------------------------ physics
-    def _contact_worlds(self, pos: torch.Tensor, vel: torch.Tensor) -> torch.Tensor | None:
-        """Indices of the worlds where an AUV-AUV or obstacle contact can matter this decision.
+    def _contact_worlds(self, pos: torch.Tensor, vel: torch.Tensor):
+        """Worlds where a contact force can matter in this decision, and which kinds do.
 
-        Over one decision an AUV moves less than ``reach = 1.5 T (max(|v|, v_top) + |c|_max)``; once
-        the gap exceeds ``15 k`` the soft-plus force is below ``F_contact k e^-15`` (3e-5 N by
-        default), which is neglected. ``None`` when no world is near a contact.
+        Drag bounds the water-relative speed by ``max(|u_0|, v_top)`` (lift is orthogonal to the flow
+        and does no work on it), so over one decision an AUV moves less than
+        ``reach = 1.1 T (max(|v|, v_top) + 2 |c|_max)`` (10 % margin). Once the gap exceeds ``15 k``
+        the soft-plus force is below ``F_contact k e^-15`` (3e-5 N by default), which is neglected.
+        Returns ``None`` or ``(indices, kinds)`` with ``kinds`` the keyword flags of the sub-step.
         """
         cfg, st = self.cfg, self._state
         speed = torch.linalg.vector_norm(vel, dim=-1).amax().item()
-        reach = 1.5 * cfg.decision_period * (max(speed, self.top_speed) + self.max_current_speed)
+        reach = 1.1 * cfg.decision_period * (max(speed, self.top_speed) + 2 * self.max_current_speed)
         tail = 15 * cfg.contact_smoothing
         r = cfg.auv.collision_radius
-        near = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        none = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        auv = obstacle = none
         if self.n_agents > 1:
             d = torch.cdist(pos, pos) + 1e9 * torch.eye(self.n_agents, device=self.device)
-            near |= (d - 2 * r).flatten(1).amin(-1) < tail + 2 * reach
+            auv = (d - 2 * r).flatten(1).amin(-1) < tail + 2 * reach
         if self.n_obstacles > 0:
             gap = torch.cdist(pos, st["obs_centre"]) - st["obs_radius"].unsqueeze(1) - r
-            near |= gap.flatten(1).amin(-1) < tail + reach
-        idx = near.nonzero().squeeze(-1)
-        return idx if idx.numel() else None
+            obstacle = gap.flatten(1).amin(-1) < tail + reach
+        z = pos[..., 2]
+        boundary = (torch.minimum(-z, z + cfg.seabed_depth) - r).amin(-1) < tail + reach
+        idx = (auv | obstacle | boundary).nonzero().squeeze(-1)
+        if idx.numel() == 0:
+            return None
+        if idx.numel() == 1:  # keep >= 2 rows so a dynamic-shape compiled graph is reused
+            idx = idx.repeat(2)
+        flags = torch.stack((auv, obstacle, boundary))[:, idx].any(-1).tolist()
+        return idx, {"auv_contact": flags[0], "boundary": flags[2], "obstacle": flags[1]}
 
     def _current_at(self, pos: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         if self.cfg.current_strength == 0:
@@ -277,21 +287,22 @@ class AUVTrackingEnv(EnvBase):
             done += n
         pos, vel = torch.stack(state[:3], -1), torch.stack(state[3:], -1)
         if near is not None:  # worlds near a contact: redo them with contact forces
-            sub = tuple(c[near] for c in start)
+            idx, kinds = near
+            sub = tuple(c[idx] for c in start)
             obstacles = None
-            if self.n_obstacles > 0:
-                obstacles = (*st["obs_centre"][near].unbind(-1), st["obs_radius"][near])
-            sub_held = None if held is None else tuple(h[near] for h in held)
-            sub_thrust, sub_t = tuple(f[near] for f in thrust), t[near]
+            if kinds.pop("obstacle"):
+                obstacles = (*st["obs_centre"][idx].unbind(-1), st["obs_radius"][idx])
+            sub_held = None if held is None else tuple(h[idx] for h in held)
+            sub_thrust, sub_t = tuple(f[idx] for f in thrust), t[idx]
             done = 0
             while done < cfg.substeps:
                 n = min(cfg.compile_chunk, cfg.substeps - done)
                 sub = self._substeps(
-                    sub, sub_thrust, sub_t + done * cfg.dt, offset[near], drift[near], sub_held, n,
-                    obstacles=obstacles, auv_contact=self.n_agents > 1,
+                    sub, sub_thrust, sub_t + done * cfg.dt, offset[idx], drift[idx], sub_held, n,
+                    obstacles=obstacles, **kinds,
                 )
                 done += n
-            pos[near], vel[near] = torch.stack(sub[:3], -1), torch.stack(sub[3:], -1)
+            pos[idx], vel[idx] = torch.stack(sub[:3], -1), torch.stack(sub[3:], -1)
         st["pos"], st["vel"] = pos, vel
         st["time"] = t + cfg.decision_period
         st["tgt_pos"] = st["tgt_pos"] + cfg.decision_period * st["tgt_vel"]  # constant velocity
@@ -320,36 +331,34 @@ class AUVTrackingEnv(EnvBase):
 
     # ------------------------------------------------------------------ sensing, observation, reward
     def _observe(self, with_reward: bool) -> TensorDict:
+        """Sonar (eq1), the observation of §3.3, the reward (eq_total) and the info entries."""
         cfg, st = self.cfg, self._state
         b, n, t = self.num_envs, self.n_agents, self.n_targets
         pos, vel = st["pos"], st["vel"]
         scale, vscale = cfg.ring_radius, self.top_speed
         current = self._current_at(pos, st["time"])
 
-        # targets relative to every AUV, assigned target first (§4.1 scheduling)
+        # targets, the assigned one first (§4.1 scheduling), then the others in index order
         order = torch.argsort(
             (torch.arange(t, device=self.device) != st["assigned"].unsqueeze(-1)).to(torch.int8),
             dim=-1, stable=True,
-        )  # [B, N, T]: assigned index first, the others in index order
-        rel_all = st["tgt_pos"].unsqueeze(1) - pos.unsqueeze(2)  # [B, N, T, 3]
-        relv_all = st["tgt_vel"].unsqueeze(1) - vel.unsqueeze(2)
-        rng = torch.linalg.vector_norm(rel_all, dim=-1)  # [B, N, T]
-        em = self.sonar.excess_margin(rng, self._generator)  # eq1
-        detected = em > 0
+        )  # [B, N, T]
         idx3 = order.unsqueeze(-1).expand(b, n, t, 3)
-        rel, relv = rel_all.gather(2, idx3), relv_all.gather(2, idx3)
-        det, em_o = detected.gather(2, order), em.gather(2, order)
+        rel = _gather_rows(st["tgt_pos"], idx3) - pos.unsqueeze(2)  # [B, N, T, 3]
+        relv = _gather_rows(st["tgt_vel"], idx3) - vel.unsqueeze(2)
+        rng = torch.linalg.vector_norm(rel, dim=-1)  # [B, N, T]
+        em = self.sonar.excess_margin(rng, self._generator)  # eq1
+        det = em > 0
+        detected = torch.zeros_like(det).scatter_(2, order, det)  # by target index
 
         # belief about the assigned target: own sonar if detected, else the coordinator's track
         a_idx = st["assigned"].unsqueeze(-1).expand(b, n, 3)
-        est_rel = st["est_pos"].gather(1, a_idx) - pos
-        est_relv = st["est_vel"].gather(1, a_idx) - vel
         d0 = det[..., :1]
-        belief_rel = torch.where(d0, rel[:, :, 0], est_rel)
-        belief_relv = torch.where(d0, relv[:, :, 0], est_relv)
-        d_t = rng.gather(2, st["assigned"].unsqueeze(-1))  # [B, N, 1] true distance
+        belief_rel = torch.where(d0, rel[:, :, 0], st["est_pos"].gather(1, a_idx) - pos)
+        belief_relv = torch.where(d0, relv[:, :, 0], st["est_vel"].gather(1, a_idx) - vel)
+        d_t = rng[..., :1]  # true distance to the assigned target
         detf = det.float()
-        em_feat = torch.where(det, (em_o / _EM_SCALE_DB).clamp(-2, 2), 0.0)
+        em_feat = torch.where(det, (em / _EM_SCALE_DB).clamp(-2, 2), 0.0)
         age = st["est_age"].view(b, 1, 1).expand(b, n, 1) / cfg.coordinator_period
         parts = [
             pos / scale, vel / vscale, current / vscale,
@@ -364,32 +373,29 @@ class AUVTrackingEnv(EnvBase):
                 detf[..., 1:],
             ]
 
-        # neighbours
+        # neighbours (acoustic networking): the nearest AUVs, closest first
         if n > 1:
-            diff = pos.unsqueeze(1) - pos.unsqueeze(2)  # [B, N, N, 3]: p_j - p_i
-            dist = torch.linalg.vector_norm(diff, dim=-1)
-            dist = dist + torch.diag(torch.full((n,), float("inf"), device=self.device))
+            dist = torch.cdist(pos, pos) + torch.diag(torch.full((n,), float("inf"), device=self.device))
             d_a = dist.amin(-1, keepdim=True)
         else:
             d_a = torch.full((b, n, 1), float("inf"), device=self.device)
         if self.n_neighbours > 0:
             nd, ni = dist.topk(self.n_neighbours, dim=-1, largest=False)  # [B, N, K]
             ni3 = ni.unsqueeze(-1).expand(-1, -1, -1, 3)
-            nrel = diff.gather(2, ni3)
-            nrelv = (vel.unsqueeze(1) - vel.unsqueeze(2)).gather(2, ni3)
+            nrel = _gather_rows(pos, ni3) - pos.unsqueeze(2)
+            nrelv = _gather_rows(vel, ni3) - vel.unsqueeze(2)
             parts += [
                 (nrel / scale).flatten(2), (nrelv / vscale).flatten(2),
                 torch.exp(-nd / cfg.reward.auv_margin),
             ]
 
-        # obstacles (known landmarks)
+        # obstacles (charted landmarks): the nearest ones by surface distance
         if self.n_obstacles > 0:
-            odiff = st["obs_centre"].unsqueeze(1) - pos.unsqueeze(2)  # [B, N, M, 3]
-            gap = torch.linalg.vector_norm(odiff, dim=-1) - st["obs_radius"].unsqueeze(1)
-            d_l, near_i = gap.min(-1, keepdim=True)
-            near_obstacle = odiff.gather(2, near_i.unsqueeze(-1).expand(-1, -1, -1, 3)).squeeze(2)
+            gap = torch.cdist(pos, st["obs_centre"]) - st["obs_radius"].unsqueeze(1)  # [B, N, M]
             od, oi = gap.topk(self.n_obstacles_observed, dim=-1, largest=False)
-            orel = odiff.gather(2, oi.unsqueeze(-1).expand(-1, -1, -1, 3))
+            orel = _gather_rows(st["obs_centre"], oi.unsqueeze(-1).expand(-1, -1, -1, 3))
+            orel = orel - pos.unsqueeze(2)
+            d_l, near_obstacle = od[..., :1], orel[:, :, 0]
             parts += [(orel / scale).flatten(2), torch.exp(-od.clamp_min(0) / cfg.reward.obstacle_margin)]
         else:
             d_l = torch.full((b, n, 1), float("inf"), device=self.device)
@@ -398,7 +404,6 @@ class AUVTrackingEnv(EnvBase):
         obs = torch.cat(parts, -1)
 
         reward, terms = total_reward(d_t, d_a, d_l, cfg.reward, scale)
-        t_idx = st["assigned"].unsqueeze(-1).expand(b, n, 3)
         info = {
             "position": pos,
             "velocity": vel,
@@ -409,7 +414,7 @@ class AUVTrackingEnv(EnvBase):
             "detected": detected,
             "target_rel_position": belief_rel,
             "target_rel_velocity": belief_relv,
-            "target_velocity": st["tgt_vel"].gather(1, t_idx),
+            "target_velocity": relv[:, :, 0] + vel,
             "neighbour_distance": d_a,
             "obstacle_distance": d_l,
             "nearest_obstacle": near_obstacle,
@@ -428,3 +433,10 @@ class AUVTrackingEnv(EnvBase):
             batch_size=(b,),
             device=self.device,
         )
+
+
+def _gather_rows(rows: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``rows [B, M, 3]`` picked by ``index [B, N, K, 3]`` -> ``[B, N, K, 3]``."""
+    b, m, c = rows.shape
+    n = index.shape[1]
+    return rows.unsqueeze(1).expand(b, n, m, c).gather(2, index)

@@ -102,7 +102,7 @@ class WorldConfig:
     n_obstacles: int = 4
     obstacle_radius: tuple[float, float] = (30.0, 80.0)  # m
     current_strength: float = 1.0  # scales the whole current field, 0 turns it off
-    current_update: str = "substep"  # evaluate the current every "substep" or once per "decision"
+    current_update: str = "decision"  # current at each AUV held per "decision" or per "substep"
     contact_stiffness: float = 200.0  # N/m, F_contact of eq_force
     contact_smoothing: float = 0.5  # m, k of eq_penetration
     n_neighbours: int = 3  # nearest AUVs in the observation (clipped to n_agents - 1)

@@ -4,9 +4,9 @@ The state is kept as six ``[B, N]`` tensors (``x, y, z, vx, vy, vz``) so that a 
 elementwise (plus small sums over neighbours): in eager mode that avoids stacks and norms over a
 size-3 dim, and ``torch.compile`` fuses a chunk of unrolled sub-steps into a few loops over AUVs.
 
-Two paths share one function: *free flight* (thrust, drag, lift, current, surface/seabed contact)
-over all worlds, and *contact* flight that adds AUV-AUV and obstacle contact (eq_force), run only
-on the worlds where a contact can matter during the decision.
+Two paths share one function: *free flight* (thrust, drag, lift, current) over all worlds, and
+*contact* flight that adds the soft contact forces (eq_force) of AUV pairs, obstacles, the surface
+and the seabed, run only on the worlds where a contact can matter during the decision.
 """
 
 from __future__ import annotations
@@ -29,13 +29,13 @@ State = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tens
 
 
 def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[..., State]:
-    """Build ``run(state, thrust, t0, offset, drift, held, n, obstacles=None, auv_contact=False)``.
+    """Build ``run(state, thrust, t0, offset, drift, held, n, obstacles, auv_contact, boundary)``.
 
     Runs ``n`` semi-implicit Euler steps of ``m_eff dv/dt = F_T + F_D + F_L + F_contact`` (eq3,
     eq4, eq_force; eq5 through the effective mass ``m + rho C_VM V``), ``dx/dt = v``. ``thrust`` is a
     component triple held over the ``n`` steps; the current is evaluated at every step
-    (``held is None``) or held at ``held = (u, v)``. ``obstacles = (cx, cy, cz, radius)`` adds
-    obstacle contact and ``auv_contact`` the pairwise AUV contact.
+    (``held is None``) or held at ``held = (u, v)``. Soft contact forces are added for AUV pairs
+    (``auv_contact``), the surface and seabed (``boundary``) and ``obstacles = (cx, cy, cz, r)``.
     """
     dt = cfg.dt
     k_m = dt / cfg.effective_mass
@@ -46,7 +46,7 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
     still_water = cfg.current_strength == 0
 
     def run(state: State, thrust, t0, offset, drift, held, n: int, obstacles=None,
-            auv_contact: bool = False) -> State:
+            auv_contact: bool = False, boundary: bool = False) -> State:
         x, y, z, vx, vy, vz = state
         tx, ty, tz = thrust
         for k in range(n):
@@ -58,10 +58,11 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
                 cx, cy = current.velocity_xy(x, y, t0 + k * dt, offset, drift)
                 ux, uy = vx - cx, vy - cy
             fx, fy, fz = hydro_force_components(ux, uy, vz, drag_c, damping, lift_c)
-            fz = fz + boundary_force(z, depth, r, k_c, k_s)
             if auv_contact:
                 ax, ay, az = pairwise_contact_components(x, y, z, r, k_c, k_s)
                 fx, fy, fz = fx + ax, fy + ay, fz + az
+            if boundary:
+                fz = fz + boundary_force(z, depth, r, k_c, k_s)
             if obstacles is not None:
                 ox, oy, oz = sphere_contact_components(x, y, z, *obstacles, r, k_c, k_s)
                 fx, fy, fz = fx + ox, fy + oy, fz + oz
@@ -77,7 +78,9 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
 
     def run_compiled(*args, **kwargs) -> State:
         if not fallback["on"]:
-            fn = contact if kwargs.get("auv_contact") or kwargs.get("obstacles") is not None else free
+            subset = kwargs.get("auv_contact") or kwargs.get("boundary") or (
+                kwargs.get("obstacles") is not None)
+            fn = contact if subset else free
             try:
                 return fn(*args, **kwargs)
             except Exception as err:  # no working toolchain: keep the run alive, eagerly

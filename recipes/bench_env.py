@@ -35,16 +35,17 @@ def _median_rate(run, agent_steps: int, repeats: int) -> float:
 
 
 def bench_ours(scenario: str, b: int, steps: int, repeats: int, compile_: bool, mode: str) -> float:
-    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile=compile_, max_steps=10**6)
+    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile_physics=compile_,
+                         max_steps=10**6)
     n = env.n_agents
     if mode == "step":
         td = env.reset()
-        action = 2 * torch.rand(b, n, 3, generator=torch.Generator().manual_seed(0)) - 1
+        gen = torch.Generator().manual_seed(0)
 
-        def run():
+        def run():  # i.i.d. uniform actions, as a random policy
             nonlocal td
             for _ in range(steps):
-                td.set(("agents", "action"), action)
+                td.set(("agents", "action"), 2 * torch.rand(b, n, 3, generator=gen) - 1)
                 td = env.step(td)["next"]
     else:
         expert = PursuitExpert(env)
