@@ -117,13 +117,16 @@ class AUVTrackingEnv(EnvBase):
             device=dev,
         )
         self.observation_spec = Composite(
-            agents=Composite(
-                observation=vec(n, self.obs_dim), info=info, shape=(b, n), device=dev
-            ),
+            agents=Composite(observation=vec(n, self.obs_dim), info=info, shape=(b, n), device=dev),
             targets=Composite(position=vec(t, 3), velocity=vec(t, 3), shape=(b, t), device=dev),
             shape=(b,),
             device=dev,
         )
+        if self.n_obstacles:
+            m = self.n_obstacles
+            self.observation_spec["obstacles"] = Composite(
+                position=vec(m, 3), radius=vec(m, 1), shape=(b, m), device=dev
+            )
         self.action_spec = Composite(
             agents=Composite(
                 action=Bounded(-1.0, 1.0, shape=(b, n, 3), device=dev), shape=(b, n), device=dev
@@ -164,9 +167,7 @@ class AUVTrackingEnv(EnvBase):
         tgt_pos = torch.stack((r * phi.cos(), r * phi.sin(), z), -1)
         heading = 2 * math.pi * self._rand(b, t)
         vz = cfg.target_vertical_speed * (2 * self._rand(b, t) - 1)
-        tgt_vel = torch.stack(
-            (cfg.target_speed * heading.cos(), cfg.target_speed * heading.sin(), vz), -1
-        )
+        tgt_vel = torch.stack((cfg.target_speed * heading.cos(), cfg.target_speed * heading.sin(), vz), -1)
         # AUVs: evenly spaced on a ring around the targets' centroid, random rotation and jitter
         centre = tgt_pos.mean(1, keepdim=True)
         spacing = 2 * math.pi / n
@@ -298,8 +299,15 @@ class AUVTrackingEnv(EnvBase):
             while done < cfg.substeps:
                 n = min(cfg.compile_chunk, cfg.substeps - done)
                 sub = self._substeps(
-                    sub, sub_thrust, sub_t + done * cfg.dt, offset[idx], drift[idx], sub_held, n,
-                    obstacles=obstacles, **kinds,
+                    sub,
+                    sub_thrust,
+                    sub_t + done * cfg.dt,
+                    offset[idx],
+                    drift[idx],
+                    sub_held,
+                    n,
+                    obstacles=obstacles,
+                    **kinds,
                 )
                 done += n
             pos[idx], vel[idx] = torch.stack(sub[:3], -1), torch.stack(sub[3:], -1)
@@ -341,7 +349,8 @@ class AUVTrackingEnv(EnvBase):
         # targets, the assigned one first (§4.1 scheduling), then the others in index order
         order = torch.argsort(
             (torch.arange(t, device=self.device) != st["assigned"].unsqueeze(-1)).to(torch.int8),
-            dim=-1, stable=True,
+            dim=-1,
+            stable=True,
         )  # [B, N, T]
         idx3 = order.unsqueeze(-1).expand(b, n, t, 3)
         rel = _gather_rows(st["tgt_pos"], idx3) - pos.unsqueeze(2)  # [B, N, T, 3]
@@ -361,8 +370,13 @@ class AUVTrackingEnv(EnvBase):
         em_feat = torch.where(det, (em / _EM_SCALE_DB).clamp(-2, 2), 0.0)
         age = st["est_age"].view(b, 1, 1).expand(b, n, 1) / cfg.coordinator_period
         parts = [
-            pos / scale, vel / vscale, current / vscale,
-            belief_rel / scale, belief_relv / vscale, detf[..., :1], em_feat[..., :1],
+            pos / scale,
+            vel / vscale,
+            current / vscale,
+            belief_rel / scale,
+            belief_relv / vscale,
+            detf[..., :1],
+            em_feat[..., :1],
             torch.where(d0, 0.0, age),
         ]
         if t > 1:  # other targets: sonar contacts only, masked when not detected
@@ -385,7 +399,8 @@ class AUVTrackingEnv(EnvBase):
             nrel = _gather_rows(pos, ni3) - pos.unsqueeze(2)
             nrelv = _gather_rows(vel, ni3) - vel.unsqueeze(2)
             parts += [
-                (nrel / scale).flatten(2), (nrelv / vscale).flatten(2),
+                (nrel / scale).flatten(2),
+                (nrelv / vscale).flatten(2),
                 torch.exp(-nd / cfg.reward.auv_margin),
             ]
 
@@ -423,16 +438,16 @@ class AUVTrackingEnv(EnvBase):
         agents = {"observation": obs, "info": info}
         if with_reward:
             agents["reward"] = reward
-        return TensorDict(
-            {
-                "agents": TensorDict(agents, batch_size=(b, n)),
-                "targets": TensorDict(
-                    {"position": st["tgt_pos"], "velocity": st["tgt_vel"]}, batch_size=(b, t)
-                ),
-            },
-            batch_size=(b,),
-            device=self.device,
-        )
+        out = {
+            "agents": TensorDict(agents, batch_size=(b, n)),
+            "targets": TensorDict({"position": st["tgt_pos"], "velocity": st["tgt_vel"]}, batch_size=(b, t)),
+        }
+        if self.n_obstacles:
+            out["obstacles"] = TensorDict(
+                {"position": st["obs_centre"], "radius": st["obs_radius"].unsqueeze(-1)},
+                batch_size=(b, self.n_obstacles),
+            )
+        return TensorDict(out, batch_size=(b,), device=self.device)
 
 
 def _gather_rows(rows: torch.Tensor, index: torch.Tensor) -> torch.Tensor:

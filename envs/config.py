@@ -226,32 +226,56 @@ def validate_world_config(cfg: WorldConfig) -> None:
         v = getattr(cfg, name)
         need(isinstance(v, int | float) and v > 0 and math.isfinite(v), name, v, "must be > 0")
     for name in (
-        "damping", "current_strength", "target_speed", "target_spread", "ring_jitter",
-        "contact_stiffness", "coordinator_noise", "coordinator_velocity_noise",
-        "target_vertical_speed", "water_viscosity",
+        "damping",
+        "current_strength",
+        "target_speed",
+        "target_spread",
+        "ring_jitter",
+        "contact_stiffness",
+        "coordinator_noise",
+        "coordinator_velocity_noise",
+        "target_vertical_speed",
+        "water_viscosity",
     ):
         v = getattr(cfg, name)
         need(isinstance(v, int | float) and v >= 0 and math.isfinite(v), name, v, "must be >= 0")
     need(cfg.ring_jitter < cfg.ring_radius, "ring_jitter", cfg.ring_jitter, "must be < ring_radius")
     lo, hi = cfg.depth_range
-    need(-cfg.seabed_depth < lo <= hi < 0, "depth_range", cfg.depth_range,
-         "must satisfy -seabed_depth < low <= high < 0")
+    need(
+        -cfg.seabed_depth < lo <= hi < 0,
+        "depth_range",
+        cfg.depth_range,
+        "must satisfy -seabed_depth < low <= high < 0",
+    )
     rlo, rhi = cfg.obstacle_radius
     need(0 < rlo <= rhi, "obstacle_radius", cfg.obstacle_radius, "must satisfy 0 < low <= high")
-    need(cfg.assignment in ASSIGNMENTS or callable(cfg.assignment), "assignment", cfg.assignment,
-         f"one of {sorted(ASSIGNMENTS)} or a callable")
-    need(cfg.current_update in ("substep", "decision"), "current_update", cfg.current_update,
-         "one of 'substep', 'decision'")
-    need(isinstance(cfg.compile_physics, bool), "compile_physics", cfg.compile_physics,
-         "must be True or False")
+    need(
+        cfg.assignment in ASSIGNMENTS or callable(cfg.assignment),
+        "assignment",
+        cfg.assignment,
+        f"one of {sorted(ASSIGNMENTS)} or a callable",
+    )
+    need(
+        cfg.current_update in ("substep", "decision"),
+        "current_update",
+        cfg.current_update,
+        "one of 'substep', 'decision'",
+    )
+    need(
+        isinstance(cfg.compile_physics, bool), "compile_physics", cfg.compile_physics, "must be True or False"
+    )
     positive_int("compile_chunk", cfg.compile_chunk)
     a = cfg.auv
     for name in ("mass", "length", "diameter", "drag_coefficient", "max_thrust", "collision_radius"):
         v = getattr(a, name)
         need(v > 0, f"auv.{name}", v, "must be > 0")
     need(a.lift_coefficient >= 0, "auv.lift_coefficient", a.lift_coefficient, "must be >= 0")
-    need(a.virtual_mass_coefficient >= 0, "auv.virtual_mass_coefficient",
-         a.virtual_mass_coefficient, "must be >= 0")
+    need(
+        a.virtual_mass_coefficient >= 0,
+        "auv.virtual_mass_coefficient",
+        a.virtual_mass_coefficient,
+        "must be >= 0",
+    )
     s = cfg.sonar
     need(s.frequency_khz > 0, "sonar.frequency_khz", s.frequency_khz, "must be > 0")
     need(s.bandwidth_hz > 0, "sonar.bandwidth_hz", s.bandwidth_hz, "must be > 0")

@@ -10,6 +10,15 @@ from tensordict.nn import TensorDictModuleBase
 from envs import physics
 
 _INFO = ("agents", "info")
+_READS = (
+    "position",
+    "velocity",
+    "current",
+    "target_rel_position",
+    "target_rel_velocity",
+    "nearest_obstacle",
+    "obstacle_distance",
+)
 
 
 class PursuitExpert(TensorDictModuleBase):
@@ -26,15 +35,6 @@ class PursuitExpert(TensorDictModuleBase):
     its assigned target (sonar or coordinator track), neighbours and the nearest obstacle.
     """
 
-    in_keys = [
-        (*_INFO, k)
-        for k in (
-            "position", "velocity", "current", "target_rel_position", "target_rel_velocity",
-            "nearest_obstacle", "obstacle_distance",
-        )
-    ]
-    out_keys = [("agents", "action")]
-
     def __init__(
         self,
         env,
@@ -44,6 +44,8 @@ class PursuitExpert(TensorDictModuleBase):
         standoff: float | None = None,
     ):
         super().__init__()
+        self.in_keys = [(*_INFO, k) for k in _READS]
+        self.out_keys = [("agents", "action")]
         cfg = env.cfg
         self.v_cruise = cruise_fraction * cfg.top_speed
         self.gain, self.tau = gain, tau
@@ -62,7 +64,9 @@ class PursuitExpert(TensorDictModuleBase):
         d = torch.linalg.vector_norm(r, dim=-1, keepdim=True).clamp_min(1e-6)
         r_hat = r / d
         vr = (v_t * r_hat).sum(-1, keepdim=True)
-        s_max = -vr + torch.sqrt((vr * vr - (v_t * v_t).sum(-1, keepdim=True) + self.v_cruise**2).clamp_min(0))
+        s_max = -vr + torch.sqrt(
+            (vr * vr - (v_t * v_t).sum(-1, keepdim=True) + self.v_cruise**2).clamp_min(0)
+        )
         closing = torch.minimum(self.gain * (d - self.standoff), s_max).clamp_min(-s_max)
         v_des = v_t + closing * r_hat
 

@@ -41,12 +41,26 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
     k_m = dt / cfg.effective_mass
     drag_c, damping = cfg.drag_constant, cfg.damping
     lift_c = 0.5 * cfg.water_density * cfg.auv.lift_coefficient * cfg.auv.frontal_area
-    r, k_c, k_s, depth = (cfg.auv.collision_radius, cfg.contact_stiffness, cfg.contact_smoothing,
-                          cfg.seabed_depth)
+    r, k_c, k_s, depth = (
+        cfg.auv.collision_radius,
+        cfg.contact_stiffness,
+        cfg.contact_smoothing,
+        cfg.seabed_depth,
+    )
     still_water = cfg.current_strength == 0
 
-    def run(state: State, thrust, t0, offset, drift, held, n: int, obstacles=None,
-            auv_contact: bool = False, boundary: bool = False) -> State:
+    def run(
+        state: State,
+        thrust,
+        t0,
+        offset,
+        drift,
+        held,
+        n: int,
+        obstacles=None,
+        auv_contact: bool = False,
+        boundary: bool = False,
+    ) -> State:
         x, y, z, vx, vy, vz = state
         tx, ty, tz = thrust
         for k in range(n):
@@ -78,14 +92,14 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
 
     def run_compiled(*args, **kwargs) -> State:
         if not fallback["on"]:
-            subset = kwargs.get("auv_contact") or kwargs.get("boundary") or (
-                kwargs.get("obstacles") is not None)
+            subset = (
+                kwargs.get("auv_contact") or kwargs.get("boundary") or (kwargs.get("obstacles") is not None)
+            )
             fn = contact if subset else free
             try:
                 return fn(*args, **kwargs)
             except Exception as err:  # no working toolchain: keep the run alive, eagerly
-                warnings.warn(f"torch.compile of the physics failed ({err!r}); running eager",
-                              stacklevel=2)
+                warnings.warn(f"torch.compile of the physics failed ({err!r}); running eager", stacklevel=2)
                 fallback["on"] = True
         return run(*args, **kwargs)
 

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 
 from envs.config import CurrentParams
 
+
 def drag_force(u_rel: torch.Tensor, drag_constant: float, damping: float) -> torch.Tensor:
     """eq3 quadratic drag plus Table 1's linear damping, against the flow-relative velocity.
 
@@ -72,9 +73,7 @@ def pairwise_contact_force(
 
     ``pos`` is ``[..., N, 3]``; returns ``[..., N, 3]``.
     """
-    return torch.stack(
-        pairwise_contact_components(*pos.unbind(-1), radius, stiffness, smoothing), -1
-    )
+    return torch.stack(pairwise_contact_components(*pos.unbind(-1), radius, stiffness, smoothing), -1)
 
 
 def pairwise_contact_components(x, y, z, radius: float, stiffness: float, smoothing: float):
@@ -141,7 +140,11 @@ class DoubleGyreCurrent:
         self.strength = strength
 
     def velocity_xy(
-        self, x: torch.Tensor, y: torch.Tensor, t: torch.Tensor, offset: torch.Tensor,
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        t: torch.Tensor,
+        offset: torch.Tensor,
         drift: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Horizontal current ``(u, v)`` at ``x, y [B, N]``, time ``t [B, 1]`` (s); ``offset [B, 2]``,

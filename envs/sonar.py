@@ -50,7 +50,9 @@ class SonarModel:
         p = params
         # every range-independent term of eq1
         self.figure_of_merit = (
-            p.source_level + p.target_strength - (self.noise_level - p.directivity_index)
+            p.source_level
+            + p.target_strength
+            - (self.noise_level - p.directivity_index)
             - p.detection_threshold
         )
 

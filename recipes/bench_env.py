@@ -21,7 +21,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from envs import AUVTrackingEnv, PursuitExpert  # noqa: E402
+from envs import AUVTrackingEnv, PursuitExpert
 
 
 def _median_rate(run, agent_steps: int, repeats: int) -> float:
@@ -35,8 +35,7 @@ def _median_rate(run, agent_steps: int, repeats: int) -> float:
 
 
 def bench_ours(scenario: str, b: int, steps: int, repeats: int, compile_: bool, mode: str) -> float:
-    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile_physics=compile_,
-                         max_steps=10**6)
+    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile_physics=compile_, max_steps=10**6)
     n = env.n_agents
     if mode == "step":
         td = env.reset()
@@ -59,8 +58,9 @@ def bench_ours(scenario: str, b: int, steps: int, repeats: int, compile_: bool, 
 def bench_vmas(n_agents: int, b: int, steps: int, repeats: int) -> float:
     import vmas
 
-    env = vmas.make_env("navigation", num_envs=b, n_agents=n_agents, device="cpu",
-                        continuous_actions=True, seed=0)
+    env = vmas.make_env(
+        "navigation", num_envs=b, n_agents=n_agents, device="cpu", continuous_actions=True, seed=0
+    )
     env.reset()
     gen = torch.Generator().manual_seed(0)
     actions = [2 * torch.rand(b, 2, generator=gen) - 1 for _ in range(n_agents)]
@@ -78,8 +78,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sizes", nargs="+", type=int, default=[1, 64, 1024, 4096])
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=True,
-                   help="also time the torch.compile'd physics sub-step")
+    p.add_argument(
+        "--compile",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time the torch.compile'd physics sub-step",
+    )
     p.add_argument("--vmas", action=argparse.BooleanOptionalAction, default=True)
     args = p.parse_args(argv)
     torch.manual_seed(0)
@@ -89,24 +93,26 @@ def main(argv: list[str] | None = None) -> None:
         cols += ["step compiled", "rollout compiled"]
     if args.vmas:
         cols += ["VMAS nav", "best step / VMAS"]
-    print(f"agent-steps/s, median of {args.repeats} x {args.steps} decisions "
-          f"({torch.get_num_threads()} threads)")
+    print(
+        f"agent-steps/s, median of {args.repeats} x {args.steps} decisions "
+        f"({torch.get_num_threads()} threads)"
+    )
     print(" | ".join(f"{c:>16}" for c in cols))
     for scenario in args.scenarios:
         for b in args.sizes:
             env = AUVTrackingEnv(scenario=scenario, num_envs=1)
             row = [scenario, b, env.n_agents]
-            rates = [bench_ours(scenario, b, args.steps, args.repeats, False, m)
-                     for m in ("step", "rollout")]
+            rates = [bench_ours(scenario, b, args.steps, args.repeats, False, m) for m in ("step", "rollout")]
             if args.compile:
-                rates += [bench_ours(scenario, b, args.steps, args.repeats, True, m)
-                          for m in ("step", "rollout")]
+                rates += [
+                    bench_ours(scenario, b, args.steps, args.repeats, True, m) for m in ("step", "rollout")
+                ]
             row += [f"{r:.3g}" for r in rates]
             if args.vmas:
                 v = bench_vmas(env.n_agents, b, args.steps, args.repeats)
                 best_step = max(rates[0], rates[2] if args.compile else 0.0)
                 row += [f"{v:.3g}", f"{best_step / v:.2f}"]
-            print(" | ".join(f"{str(c):>16}" for c in row), flush=True)
+            print(" | ".join(f"{c!s:>16}" for c in row), flush=True)
 
 
 if __name__ == "__main__":

@@ -222,19 +222,33 @@ class EpsNetwork(nn.Module):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
-        for name, val in (("n_agents", n_agents), ("obs_dim", obs_dim), ("act_dim", act_dim),
-                          ("hidden", hidden), ("depth", depth), ("t_dim", t_dim)):
+        for name, val in (
+            ("n_agents", n_agents),
+            ("obs_dim", obs_dim),
+            ("act_dim", act_dim),
+            ("hidden", hidden),
+            ("depth", depth),
+            ("t_dim", t_dim),
+        ):
             _check_positive_int(name, val)
         self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
         self.time_emb = SinusoidalPosEmb(t_dim)
-        common = dict(n_agents=n_agents, centralised=False, share_params=share_params,
-                      activation_class=activation_class, device=device)
+        common = dict(
+            n_agents=n_agents,
+            centralised=False,
+            share_params=share_params,
+            activation_class=activation_class,
+            device=device,
+        )
         self.time_mlp = MultiAgentMLP(
             n_agent_inputs=t_dim, n_agent_outputs=t_dim, depth=1, num_cells=2 * t_dim, **common
         )
         self.mid = MultiAgentMLP(
-            n_agent_inputs=act_dim + t_dim + obs_dim, n_agent_outputs=act_dim, depth=depth,
-            num_cells=hidden, **common,
+            n_agent_inputs=act_dim + t_dim + obs_dim,
+            n_agent_outputs=act_dim,
+            depth=depth,
+            num_cells=hidden,
+            **common,
         )
 
     def forward(self, x: Tensor, t: Tensor, obs: Tensor) -> Tensor:
@@ -429,8 +443,7 @@ class DiffusionPolicy(nn.Module):
     def forward(self, obs: Tensor) -> Tensor:
         """Action selection (what :class:`DiffusionActor` calls)."""
         if interaction_type() == InteractionType.DETERMINISTIC:
-            return self.ddim_sample(obs, self.act_steps, x_T=obs.new_zeros(
-                (*obs.shape[:-1], self.act_dim)))
+            return self.ddim_sample(obs, self.act_steps, x_T=obs.new_zeros((*obs.shape[:-1], self.act_dim)))
         if self.act_sampler == "ddim":
             return self.ddim_sample(obs, self.act_steps)
         return self.sample(obs, steps=self.act_steps)
@@ -462,8 +475,7 @@ class DiffusionPolicy(nn.Module):
         elif t.shape != shape or int(t.min()) < 1 or int(t.max()) > self.T:
             raise ValueError(f"t must have shape {tuple(shape)} and values in 1..{self.T}")
         if noise is None:
-            noise = torch.randn(action.shape, generator=generator, device=action.device,
-                                dtype=action.dtype)
+            noise = torch.randn(action.shape, generator=generator, device=action.device, dtype=action.dtype)
         x_t = self.schedule.q_sample(action, t, noise)  # Step 1
         err = (self.eps_net(x_t, t, obs) - noise).pow(2)
         return err.mean() if reduction == "mean" else err.mean(-1)
@@ -538,8 +550,16 @@ def make_diffusion_policy(
     **policy_kwargs,
 ) -> DiffusionPolicy:
     """Per-agent (default) or shared :class:`EpsNetwork` inside a :class:`DiffusionPolicy`."""
-    net = EpsNetwork(n_agents, obs_dim, act_dim, hidden=hidden, depth=depth, t_dim=t_dim,
-                     share_params=share_params, device=device)
+    net = EpsNetwork(
+        n_agents,
+        obs_dim,
+        act_dim,
+        hidden=hidden,
+        depth=depth,
+        t_dim=t_dim,
+        share_params=share_params,
+        device=device,
+    )
     policy = DiffusionPolicy(net, schedule=schedule, T=T, act_dim=act_dim, **policy_kwargs)
     return policy if device is None else policy.to(device)
 

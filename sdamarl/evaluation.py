@@ -94,3 +94,27 @@ def tracking_metrics(rollout: TensorDictBase, threshold: float = TRACKING_THRESH
         "episode_reward": (reward * first).sum(-2).mean().item(),
         "obstacle_violation_rate": (land < 0).float().mean().item() if land is not None else 0.0,
     }
+
+
+_TABLE_COLUMNS = (
+    ("tracking_accuracy", "track acc", "{:.1%}"),
+    ("mean_distance", "mean d (m)", "{:.0f}"),
+    ("final_distance", "final d (m)", "{:.0f}"),
+    ("velocity_difference_mean", "dv mean", "{:.2f}"),
+    ("velocity_difference_std", "dv sd", "{:.2f}"),
+    ("path_length", "path (m)", "{:.0f}"),
+    ("relative_path_length", "path/straight", "{:.2f}"),
+    ("capture_rate", "captured", "{:.0%}"),
+    ("episode_reward", "return", "{:.1f}"),
+)
+
+
+def format_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
+    """Markdown table of ``{scenario: {policy: metrics}}``."""
+    head = ["scenario", "policy", *(c[1] for c in _TABLE_COLUMNS)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for scenario, per_policy in results.items():
+        for policy, m in per_policy.items():
+            cells = [fmt.format(m[key]) for key, _, fmt in _TABLE_COLUMNS]
+            lines.append("| " + " | ".join([scenario, policy, *cells]) + " |")
+    return "\n".join(lines)

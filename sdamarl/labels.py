@@ -76,9 +76,7 @@ def quality_labels(
     """
     _check_params(eps_min, theta_threshold)
     try:
-        shape = torch.broadcast_shapes(
-            p_prev.shape, p_curr.shape, target_prev.shape, target_curr.shape
-        )
+        shape = torch.broadcast_shapes(p_prev.shape, p_curr.shape, target_prev.shape, target_curr.shape)
     except RuntimeError as err:
         raise ValueError(
             "positions must broadcast to one shape [..., N, D]; got p_prev "
@@ -109,9 +107,7 @@ def _gather_targets(targets: torch.Tensor, assigned: torch.Tensor) -> torch.Tens
     return targets.gather(-2, idx)
 
 
-def labels_from_tensordict(
-    td: TensorDictBase, eps_min: float, theta_threshold: float
-) -> torch.Tensor:
+def labels_from_tensordict(td: TensorDictBase, eps_min: float, theta_threshold: float) -> torch.Tensor:
     """Labels of Algorithm 1 from a collected TensorDict of any batch shape.
 
     Reads ``("agents","info","position")``, ``("next","agents","info","position")``,

@@ -34,8 +34,10 @@ Candidates = Callable[[Tensor], Tensor]  # next obs [*B, N, O] -> joint actions 
 
 
 def _check_coef(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-        math.isfinite(value) and value >= 0
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value >= 0)
     ):
         raise ValueError(f"{name} must be a finite float >= 0, got {value!r}")
     return float(value)
@@ -50,7 +52,10 @@ def _policy_of(actor: DiffusionPolicy | DiffusionActor) -> DiffusionPolicy:
 
 
 def _sample_actions(
-    policy: DiffusionPolicy, obs: Tensor, sampler: str, steps: int | None,
+    policy: DiffusionPolicy,
+    obs: Tensor,
+    sampler: str,
+    steps: int | None,
     generator: torch.Generator | None,
 ) -> Tensor:
     if sampler == "ddim":
@@ -73,9 +78,7 @@ class DiffusionCandidates:
         steps: int | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
-        if isinstance(num_candidates, bool) or not isinstance(num_candidates, int) or (
-            num_candidates < 1
-        ):
+        if isinstance(num_candidates, bool) or not isinstance(num_candidates, int) or (num_candidates < 1):
             raise ValueError(f"num_candidates must be an int >= 1, got {num_candidates!r}")
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}; allowed: {SAMPLERS}")
@@ -188,8 +191,16 @@ class DiffusionActorLoss(LossModule):
         with self.actor_network_params.to_module(policy):
             loss_bc = policy.loss_bc(obs, action, t=t, noise=noise, generator=self.generator)
             if self.eta == 0.0:
-                return TensorDict({"loss_bc": loss_bc, "loss_q": zero, "q_mean": zero,
-                                   "q_scale": zero, "q_index": zero.long()}, batch_size=[])
+                return TensorDict(
+                    {
+                        "loss_bc": loss_bc,
+                        "loss_q": zero,
+                        "q_mean": zero,
+                        "q_scale": zero,
+                        "q_index": zero.long(),
+                    },
+                    batch_size=[],
+                )
             i = self.q_index
             if i is None:
                 i = int(torch.randint(2, (1,), generator=self.generator))
@@ -200,9 +211,13 @@ class DiffusionActorLoss(LossModule):
         scale = q_other.abs().mean().detach() + self.q_norm_eps if self.normalize_q else 1.0
         loss_q = -q_i.mean() / scale  # eq26 (Diffusion-QL normalisation)
         return TensorDict(
-            {"loss_bc": loss_bc, "loss_q": self.eta * loss_q, "q_mean": q_i.mean().detach(),
-             "q_scale": torch.as_tensor(scale, dtype=obs.dtype).detach(),
-             "q_index": torch.tensor(i)},
+            {
+                "loss_bc": loss_bc,
+                "loss_q": self.eta * loss_q,
+                "q_mean": q_i.mean().detach(),
+                "q_scale": torch.as_tensor(scale, dtype=obs.dtype).detach(),
+                "q_index": torch.tensor(i),
+            },
             batch_size=[],
         )
 
@@ -292,8 +307,7 @@ class TwinQLoss(LossModule):
         if not (isinstance(gamma, (int, float)) and 0.0 <= gamma <= 1.0):
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
         if loss_function not in ("l2", "l1", "smooth_l1"):
-            raise ValueError(f"loss_function must be 'l2', 'l1' or 'smooth_l1', got "
-                             f"{loss_function!r}")
+            raise ValueError(f"loss_function must be 'l2', 'l1' or 'smooth_l1', got {loss_function!r}")
         self.gamma, self.loss_function, self.generator = float(gamma), loss_function, generator
         self.policy_noise = _check_coef("policy_noise", policy_noise)
         self.noise_clip = _check_coef("noise_clip", noise_clip)
@@ -309,8 +323,13 @@ class TwinQLoss(LossModule):
     def in_keys(self) -> list[NestedKey]:
         if self._in_keys is None:
             k = self.tensor_keys
-            self._in_keys = [k.observation, k.action, ("next", k.observation),
-                             ("next", k.reward), ("next", k.terminated)]
+            self._in_keys = [
+                k.observation,
+                k.action,
+                ("next", k.observation),
+                ("next", k.reward),
+                ("next", k.terminated),
+            ]
         return self._in_keys
 
     @property
@@ -360,8 +379,9 @@ class TwinQLoss(LossModule):
         td_error = (q - y2).abs().detach().mean(dim=(-1, -2))
         if td_error.shape == tensordict.batch_size:
             tensordict.set(k.priority, td_error)
-        return TensorDict({"loss_qvalue": loss, "q_mean": q.mean().detach(),
-                           "target_mean": y.mean()}, batch_size=[])
+        return TensorDict(
+            {"loss_qvalue": loss, "q_mean": q.mean().detach(), "target_mean": y.mean()}, batch_size=[]
+        )
 
 
 class BCRegularisedActorLoss(LossModule):
@@ -408,8 +428,7 @@ class BCRegularisedActorLoss(LossModule):
         self,
         actor_network: TensorDictModule,
         qvalue_network: TensorDictModule,
-        diffusion_policy: DiffusionPolicy | DiffusionActor | Callable[[Tensor], Tensor] | None
-        = None,
+        diffusion_policy: DiffusionPolicy | DiffusionActor | Callable[[Tensor], Tensor] | None = None,
         *,
         bc_coef: float = 1.0,
         q_head: str = "first",
@@ -423,8 +442,7 @@ class BCRegularisedActorLoss(LossModule):
         if q_head not in ("first", "min", "mean"):
             raise ValueError(f"q_head must be 'first', 'min' or 'mean', got {q_head!r}")
         if diffusion_sampler not in SAMPLERS:
-            raise ValueError(f"unknown diffusion_sampler {diffusion_sampler!r}; allowed: "
-                             f"{SAMPLERS}")
+            raise ValueError(f"unknown diffusion_sampler {diffusion_sampler!r}; allowed: {SAMPLERS}")
         if self.bc_coef > 0 and diffusion_policy is None:
             raise ValueError(f"bc_coef={bc_coef} > 0 needs a diffusion_policy")
         if isinstance(diffusion_policy, DiffusionActor):
@@ -452,8 +470,7 @@ class BCRegularisedActorLoss(LossModule):
     def _diffusion_action(self, obs: Tensor) -> Tensor:
         diff = self._diffusion
         if isinstance(diff, DiffusionPolicy):
-            return _sample_actions(diff, obs, self.diffusion_sampler, self.diffusion_steps,
-                                   self.generator)
+            return _sample_actions(diff, obs, self.diffusion_sampler, self.diffusion_steps, self.generator)
         return diff(obs)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
@@ -464,13 +481,20 @@ class BCRegularisedActorLoss(LossModule):
             a = actor(td).get(actor.out_keys[0])
         with self.qvalue_network_params.detach().to_module(self.qvalue_network):
             q2 = q_values(self.qvalue_network, obs, a)
-        q = {"first": lambda: q2[..., 0], "min": lambda: q2.min(-1).values,
-             "mean": lambda: q2.mean(-1)}[self.q_head]()
+        q = {"first": lambda: q2[..., 0], "min": lambda: q2.min(-1).values, "mean": lambda: q2.mean(-1)}[
+            self.q_head
+        ]()
         loss_q = -q.mean()
         if self.bc_coef > 0:
             bc_mse = (a - self._diffusion_action(obs)).pow(2).sum(-1).mean()
         else:
             bc_mse = obs.new_zeros(())
-        return TensorDict({"loss_q": loss_q, "loss_bc_reg": self.bc_coef * bc_mse,
-                           "q_mean": q.mean().detach(), "bc_mse": bc_mse.detach()},
-                          batch_size=[])
+        return TensorDict(
+            {
+                "loss_q": loss_q,
+                "loss_bc_reg": self.bc_coef * bc_mse,
+                "q_mean": q.mean().detach(),
+                "bc_mse": bc_mse.detach(),
+            },
+            batch_size=[],
+        )

@@ -56,12 +56,17 @@ def make_ddpg_actor(
     """
     _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden, depth=depth)
     mlp = MultiAgentMLP(
-        n_agent_inputs=obs_dim, n_agent_outputs=act_dim, n_agents=n_agents, centralised=False,
-        share_params=share_params, depth=depth, num_cells=hidden,
-        activation_class=activation_class, device=device,
+        n_agent_inputs=obs_dim,
+        n_agent_outputs=act_dim,
+        n_agents=n_agents,
+        centralised=False,
+        share_params=share_params,
+        depth=depth,
+        num_cells=hidden,
+        activation_class=activation_class,
+        device=device,
     )
-    return TensorDictModule(nn.Sequential(mlp, nn.Tanh()), in_keys=[observation_key],
-                            out_keys=[action_key])
+    return TensorDictModule(nn.Sequential(mlp, nn.Tanh()), in_keys=[observation_key], out_keys=[action_key])
 
 
 class TwinQNet(nn.Module):
@@ -89,15 +94,20 @@ class TwinQNet(nn.Module):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
-        _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden,
-                     depth=depth)
+        _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden, depth=depth)
         self.n_agents, self.centralised, self.ego_first = n_agents, centralised, ego_first
         d = obs_dim + act_dim
         rolled = centralised and ego_first
         kwargs = dict(
-            n_agent_inputs=n_agents * d if rolled else d, n_agent_outputs=1, n_agents=n_agents,
-            centralised=centralised and not ego_first, share_params=share_params, depth=depth,
-            num_cells=hidden, activation_class=activation_class, device=device,
+            n_agent_inputs=n_agents * d if rolled else d,
+            n_agent_outputs=1,
+            n_agents=n_agents,
+            centralised=centralised and not ego_first,
+            share_params=share_params,
+            depth=depth,
+            num_cells=hidden,
+            activation_class=activation_class,
+            device=device,
         )
         self.q1 = MultiAgentMLP(**kwargs)
         self.q2 = MultiAgentMLP(**kwargs)
@@ -133,9 +143,18 @@ def make_twin_critic(
     >>> q_values(critic, torch.zeros(5, 2, 4), torch.zeros(5, 2, 3)).shape
     torch.Size([5, 2, 2])
     """
-    net = TwinQNet(n_agents, obs_dim, act_dim, hidden=hidden, depth=depth,
-                   share_params=share_params, centralised=centralised, ego_first=ego_first,
-                   activation_class=activation_class, device=device)
+    net = TwinQNet(
+        n_agents,
+        obs_dim,
+        act_dim,
+        hidden=hidden,
+        depth=depth,
+        share_params=share_params,
+        centralised=centralised,
+        ego_first=ego_first,
+        activation_class=activation_class,
+        device=device,
+    )
     return TensorDictModule(net, in_keys=[observation_key, action_key], out_keys=[value_key])
 
 

@@ -197,9 +197,7 @@ class SourceTaggedReplayBuffer:
             tags = td.get(SOURCE_KEY).reshape(td.batch_size[0], -1)[:, 0].long()
             bad = ~((tags == 0) | (tags == 1))
             if bad.any():
-                raise ValueError(
-                    f"unknown source values {tags[bad].unique().tolist()}; allowed: 0, 1"
-                )
+                raise ValueError(f"unknown source values {tags[bad].unique().tolist()}; allowed: 0, 1")
         td.set(SOURCE_KEY, tags)
         n = td.batch_size[0]
         if td.get(self.priority_key, None) is not None:
@@ -322,9 +320,7 @@ class SourceTaggedReplayBuffer:
         index = td.get(INDEX_KEY).reshape(n, -1)[:, 0].long().cpu()
         unknown = ~((tags == 0) | (tags == 1))
         if unknown.any():
-            raise ValueError(
-                f"unknown source values {tags[unknown].unique().tolist()}; allowed: 0, 1"
-            )
+            raise ValueError(f"unknown source values {tags[unknown].unique().tolist()}; allowed: 0, 1")
         for s, rb in zip(SOURCES, self._buffers):
             mask = tags == s
             if not mask.any():
@@ -355,14 +351,11 @@ class SourceTaggedReplayBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("version") != _STATE_VERSION:
-            raise ValueError(
-                f"unsupported state version {state.get('version')!r}; expected {_STATE_VERSION}"
-            )
+            raise ValueError(f"unsupported state version {state.get('version')!r}; expected {_STATE_VERSION}")
         for name in ("capacity", "source1_capacity"):
             if state[name] != getattr(self, name):
                 raise ValueError(
-                    f"checkpoint {name}={state[name]} differs from this buffer's "
-                    f"{name}={getattr(self, name)}"
+                    f"checkpoint {name}={state[name]} differs from this buffer's {name}={getattr(self, name)}"
                 )
         for rb, sd in zip(self._buffers, state["buffers"]):
             rb.load_state_dict(sd)

@@ -76,10 +76,12 @@ def test_schedules_monotone_and_coefficients(name):
     ab = torch.cumprod(a, 0)  # recompute from the betas in float64
     ab_prev = torch.cat([torch.ones(1, dtype=torch.float64), ab[:-1]])
     torch.testing.assert_close(s.alpha_bars_prev.double(), ab_prev, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(s.posterior_mean_coef1.double(),
-                               ab_prev.sqrt() * b / (1 - ab), rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(s.posterior_mean_coef2.double(),
-                               a.sqrt() * (1 - ab_prev) / (1 - ab), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(
+        s.posterior_mean_coef1.double(), ab_prev.sqrt() * b / (1 - ab), rtol=1e-5, atol=1e-6
+    )
+    torch.testing.assert_close(
+        s.posterior_mean_coef2.double(), a.sqrt() * (1 - ab_prev) / (1 - ab), rtol=1e-5, atol=1e-6
+    )
     var = b * (1 - ab_prev) / (1 - ab)
     torch.testing.assert_close(s.posterior_variance.double(), var, rtol=1e-5, atol=1e-7)
     assert s.posterior_variance[0] == 0 and torch.isfinite(s.posterior_log_variance_clipped).all()
@@ -94,16 +96,17 @@ def test_forward_and_x0_roundtrip():
     s = make_schedule("vp", 5)
     x0, eps = torch.rand(B, N, A) * 2 - 1, torch.randn(B, N, A)
     t = torch.randint(1, 6, (B, N))
-    torch.testing.assert_close(s.predict_x0(s.q_sample(x0, t, eps), t, eps), x0,
-                               rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(s.predict_x0(s.q_sample(x0, t, eps), t, eps), x0, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"name": "quadratic", "T": 5}, "quadratic.*vp, linear, cosine"),
-     ({"name": "vp", "T": 0}, "T must be a positive int, got 0"),
-     ({"name": "vp", "T": -3}, "got -3"),
-     ({"name": "vp", "T": 2.5}, "got 2.5")],
+    [
+        ({"name": "quadratic", "T": 5}, "quadratic.*vp, linear, cosine"),
+        ({"name": "vp", "T": 0}, "T must be a positive int, got 0"),
+        ({"name": "vp", "T": -3}, "got -3"),
+        ({"name": "vp", "T": 2.5}, "got 2.5"),
+    ],
 )
 def test_bad_schedule_args(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -150,7 +153,8 @@ def _manual_chain(net, s, x, zs, obs):
         eps = net(x, torch.full(x.shape[:-1], t), obs)
         x0 = ((x - (1 - ab[i]).sqrt() * eps) / ab[i].sqrt()).clamp(-1, 1)
         mean = (ab_prev.sqrt() * b[i] / (1 - ab[i])) * x0 + (
-            (1 - b[i]).sqrt() * (1 - ab_prev) / (1 - ab[i])) * x
+            (1 - b[i]).sqrt() * (1 - ab_prev) / (1 - ab[i])
+        ) * x
         if t > 1:
             x = mean + (b[i] * (1 - ab_prev) / (1 - ab[i])).sqrt() * zs[t]
         else:
@@ -290,8 +294,9 @@ def test_torchrl_diffusion_bc_loss_compatible():
     actor = make_diffusion_actor(N, OD, T=5, hidden=8, depth=2)
     loss = DiffusionBCLoss(actor)
     loss.set_keys(observation=("agents", "observation"), action=("agents", "action"))
-    td = TensorDict({("agents", "observation"): _obs(),
-                     ("agents", "action"): torch.rand(B, N, A) * 2 - 1}, batch_size=[B])
+    td = TensorDict(
+        {("agents", "observation"): _obs(), ("agents", "action"): torch.rand(B, N, A) * 2 - 1}, batch_size=[B]
+    )
     out = loss(td)["loss_diffusion_bc"]
     assert torch.isfinite(out)
     out.backward()

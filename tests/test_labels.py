@@ -209,9 +209,7 @@ def _td(p_prev, p_curr, targets, next_targets, assigned):
     b, n = assigned.shape
     return TensorDict(
         {
-            "agents": TensorDict(
-                {"info": {"position": p_prev, "assigned_target": assigned}}, [b, n]
-            ),
+            "agents": TensorDict({"info": {"position": p_prev, "assigned_target": assigned}}, [b, n]),
             "targets": TensorDict({"position": targets}, [b, targets.shape[1]]),
             "next": {
                 "agents": TensorDict({"info": {"position": p_curr}}, [b, n]),

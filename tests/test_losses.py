@@ -66,12 +66,15 @@ def _batch(seed=0, terminated=None, truncated=None):
     term = torch.zeros(B, 1, dtype=torch.bool) if terminated is None else terminated
     trunc = torch.zeros(B, 1, dtype=torch.bool) if truncated is None else truncated
     return TensorDict(
-        {OBS: torch.randn(B, N, OD, generator=g),
-         ACT: torch.rand(B, N, A, generator=g) * 2 - 1,
-         ("next", *OBS): torch.randn(B, N, OD, generator=g),
-         ("next", "agents", "reward"): torch.randn(B, N, 1, generator=g),
-         ("next", "terminated"): term, ("next", "truncated"): trunc,
-         ("next", "done"): term | trunc},
+        {
+            OBS: torch.randn(B, N, OD, generator=g),
+            ACT: torch.rand(B, N, A, generator=g) * 2 - 1,
+            ("next", *OBS): torch.randn(B, N, OD, generator=g),
+            ("next", "agents", "reward"): torch.randn(B, N, 1, generator=g),
+            ("next", "terminated"): term,
+            ("next", "truncated"): trunc,
+            ("next", "done"): term | trunc,
+        },
         batch_size=[B],
     )
 
@@ -148,10 +151,12 @@ def test_actor_loss_grad_steps():
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"eta": -1.0}, "eta must be a finite float >= 0, got -1.0"),
-     ({"eta": float("nan")}, "eta must be a finite float >= 0, got nan"),
-     ({"q_index": 2}, "q_index must be None, 0 .* or 1 .*, got 2"),
-     ({"grad_steps": 0}, "grad_steps must be None or an int >= 1, got 0")],
+    [
+        ({"eta": -1.0}, "eta must be a finite float >= 0, got -1.0"),
+        ({"eta": float("nan")}, "eta must be a finite float >= 0, got nan"),
+        ({"q_index": 2}, "q_index must be None, 0 .* or 1 .*, got 2"),
+        ({"grad_steps": 0}, "grad_steps must be None or an int >= 1, got 0"),
+    ],
 )
 def test_actor_loss_bad_args(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -246,8 +251,7 @@ def test_td3_style_target_from_actor():
     with torch.no_grad():
         a_next = actor(TensorDict({OBS: td[NEXT_OBS]}, [B]))[ACT]
     torch.testing.assert_close(loss.target_value(td), _manual_target(td, a_next[None], 0.95))
-    noisy = TwinQLoss(lin_critic(), actor_network=actor, policy_noise=0.5, noise_clip=0.1,
-                      generator=_gen(0))
+    noisy = TwinQLoss(lin_critic(), actor_network=actor, policy_noise=0.5, noise_clip=0.1, generator=_gen(0))
     SoftUpdate(noisy, tau=0.01)
     cand = noisy._actor_candidates(td[NEXT_OBS])
     diff = (cand[0] - a_next).abs()
