@@ -86,6 +86,8 @@ def make_substeps(cfg: WorldConfig, current: DoubleGyreCurrent) -> Callable[...,
 
     if not cfg.compile_physics:
         return run
+    # every world instance, shape and contact variant is one more graph of the same function
+    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
     free = torch.compile(run, dynamic=False)
     contact = torch.compile(run, dynamic=True)  # run on a varying subset of worlds
     fallback = {"on": False}

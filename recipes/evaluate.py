@@ -1,0 +1,78 @@
+"""Evaluate a trained SDA-MARL run: load its checkpoint and print the metrics table.
+
+    python recipes/evaluate.py run=<run folder> [env.scenario=4v2] [seed=7] [episodes=64] [env.<key>=...]
+
+The deterministic DDPG actors of the checkpoint drive ``episodes`` worlds for one full episode
+each (the run's own world config unless overridden; the scenario must have the same agent count
+and observation size as the trained one). The scripted expert and a random policy face the same
+worlds for reference (``baselines=false`` skips them).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from envs import PursuitExpert
+from sdamarl.evaluation import format_table
+from sdamarl.trainer import SDAMARLLearner, evaluate, load_checkpoint, make_env
+
+KEYS = ("run", "seed", "episodes", "baselines", "device", "threads", "out")
+
+
+def parse(argv: list[str]):
+    args = {"run": None, "seed": None, "episodes": None, "baselines": True, "device": None, "threads": None,
+            "out": None}
+    env_over = []
+    for arg in argv:
+        if "=" not in arg:
+            raise ValueError(f"bad argument {arg!r}: overrides look like key=value (e.g. run=runs/...)")
+        key, value = arg.split("=", 1)
+        if key.startswith("env."):
+            env_over.append(arg)
+        elif key in KEYS:
+            args[key] = OmegaConf.from_dotlist([arg])[key] if key != "run" else value
+        else:
+            raise ValueError(f"unknown key {key!r}; allowed: {list(KEYS)} or env.<world keyword>")
+    if not args["run"]:
+        raise ValueError("missing run=<run folder> (a folder written by recipes/sdamarl.py)")
+    return args, env_over
+
+
+def main(argv: list[str]) -> dict:
+    args, env_over = parse(argv)
+    folder = Path(args["run"])
+    if not (folder / "config.yaml").exists():
+        raise ValueError(f"bad value for 'run': {str(folder)!r} is not a run folder (no config.yaml)")
+    cfg = OmegaConf.load(folder / "config.yaml")
+    OmegaConf.set_struct(cfg.env, False)
+    cfg.env = OmegaConf.merge(cfg.env, OmegaConf.from_dotlist(env_over).get("env", {}))
+    device = args["device"] or cfg.device
+    if args["threads"]:
+        torch.set_num_threads(int(args["threads"]))
+    seed = cfg.eval.seed if args["seed"] is None else int(args["seed"])
+    episodes = cfg.eval.episodes if args["episodes"] is None else int(args["episodes"])
+    env = make_env(cfg.env, episodes, seed, device)
+    learner = SDAMARLLearner(env.n_agents, env.obs_dim, cfg.network, cfg.algo, device)
+    state = load_checkpoint(folder)
+    learner.load_state_dict(state["learner"], optimisers=False)
+    frames = state["counters"]["frames"]
+    policies = {f"sdamarl@{frames}": learner.actor}
+    if args["baselines"]:
+        policies.update(expert=PursuitExpert(env), random=None)
+    thr = cfg.eval.threshold
+    results = {cfg.env.scenario: {n: evaluate(p, env, seed, threshold=thr) for n, p in policies.items()}}
+    print(format_table(results))
+    if args["out"]:
+        Path(args["out"]).write_text(json.dumps(results, indent=2))
+    return results
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,87 @@
+# python recipes/sdamarl.py [preset=paper] [key=value ...]
+# CPU default: finishes in about 15 minutes on 2 cores and learns 2v1 (see docs/training.md).
+seed: 0
+device: cpu
+threads: null            # torch.set_num_threads; null keeps torch's default
+out_dir: null            # default: runs/sdamarl-<scenario>-<time>
+resume: null             # a run folder: continue from its last checkpoint
+stop_at: null            # frames: checkpoint and stop there, as if interrupted (resume later)
+env:                     # scenario + any AUVTrackingEnv keyword, e.g. env.current_strength=0.5
+  scenario: 2v1          # 2v1 | 4v2 | 6v2 | 8v3
+  max_steps: 400         # decisions per episode (L_e)
+  compile_physics: false
+collector:
+  num_envs: 32           # worlds stepped together
+  frames_per_batch: 512  # world-steps per collected batch (a multiple of num_envs)
+  total_frames: 256000   # world-steps of training (one frame = one decision of one world)
+explore:                 # Gaussian noise on the DDPG actions, annealed linearly per batch
+  sigma_init: 0.5
+  sigma_end: 0.05
+  anneal_frames: 192000
+network:
+  actor_hidden: 128
+  actor_depth: 2
+  share_actor: false     # one actor network per AUV
+  critic_hidden: 128
+  critic_depth: 2
+  share_critic: true     # centralised ego-first critic, shared parameters
+  eps_hidden: 128
+  eps_depth: 3
+  share_eps: false       # one diffusion network per AUV
+algo:
+  diffusion: true        # false: no diffusion agents (plain MADDPG + twin-Q target, bc weight 0)
+  supervised: true       # false: diffusion agents learn from all transitions (no quality labels)
+  gamma: 0.95
+  tau: 0.01
+  lr: 1.0e-3
+  actor_lr: null         # null = lr
+  critic_lr: null
+  diffusion_lr: null
+  batch_size: 256
+  min_buffer: 4000       # S_min: transitions before the first update
+  update_interval: 512   # I_update: frames between update rounds
+  updates_per_step: 32   # gradient updates per round
+  policy_delay: 1        # DDPG actor update every k critic updates
+  grad_clip: null
+  target_policy_noise: 0.2   # TD3 target smoothing of the normal agents' backup
+  target_noise_clip: 0.5
+  loss_function: l2      # l2 | l1 | smooth_l1
+  q_head: first          # DDPG actor's Q: first | min | mean
+  bc_weight: 0.5         # λ of the DDPG actor's behaviour-cloning term
+  eta: 1.0               # η of eq23 (Q term of the diffusion actor)
+  diffusion_steps: 5     # T
+  schedule: vp           # vp | linear | cosine
+  grad_steps: null       # truncated BPTT through the last k reverse steps (null = all)
+  num_candidates: 10     # |A| of eq29
+  candidate_sampler: ddim  # ddpm | ddim
+  candidate_steps: null  # reverse steps of the candidates (null = T)
+  bc_sampler: ddim       # sampler of a_diff in the DDPG actor's BC term
+  bc_steps: null
+  ema_decay: 0.995
+  ema_interval: 5        # I_ema: updates between EMA steps
+  ema_start: 1000        # hard-copy the EMA net until this many diffusion updates; BC starts then
+  diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
+  actor_loss: bc_regularised        # any name registered with sdamarl.trainer.register_loss
+  critic_loss: twin_q
+  diffusion_loss: diffusion_ql
+  diffusion_critic_loss: twin_q_max
+labels:                  # Algorithm 1 (eq30-eq34b) and the harvest rule of Algorithm 2
+  eps_min: 2.0           # m
+  theta_threshold_deg: 30.0
+  min_ratio: 0.3333333333333333
+replay:
+  capacity: 300000       # source-0 partition
+  source1_capacity: 150000
+  alpha: 0.6
+  beta: 0.4
+eval:
+  interval: 32000        # frames between evaluations (and one at the end)
+  episodes: 32           # worlds, one full episode each, deterministic DDPG actor
+  seed: 1000003
+  threshold: 0.08
+checkpoint:
+  interval: 64000        # frames between checkpoints (and one at the end)
+logger:
+  backend: [csv, tensorboard]   # any of csv | tensorboard | wandb (offline) | none
+  project: sdamarl
+  progress: true         # tqdm progress bar

@@ -1,0 +1,614 @@
+"""Training-loop pieces of Algorithm 3 (SDA-MARL), reusable by the baseline recipes.
+
+The recipe ``recipes/sdamarl.py`` wires them in the order of the algorithm box:
+
+- :func:`seed_everything`, :func:`make_env`: deterministic worlds;
+- :class:`SDAMARLLearner`: the normal agents (DDPG actors + twin critics) and the diffusion
+  agents (diffusion actors + their own twin critics, EMA copies), their loss modules,
+  optimisers and target updaters, and one gradient update (:meth:`SDAMARLLearner.update`);
+- :func:`make_exploration_policy`: the DDPG actor plus TorchRL's ``AdditiveGaussianModule``;
+- :class:`ResumableCollector`: batches ``[num_envs, T]`` from ``env.step_and_maybe_reset``,
+  with a ``state_dict`` that restores the worlds mid-episode (see ``docs/training.md``);
+- :func:`store_transitions`: quality labels + harvest (Algorithms 1-2) into the
+  :class:`~sdamarl.replay.SourceTaggedReplayBuffer`;
+- :class:`UpdateSchedule`: S_min and I_update of Algorithm 3;
+- :func:`evaluate`: deterministic rollouts + :func:`~sdamarl.evaluation.tracking_metrics`;
+- :class:`MultiLogger`: ``torchrl.record.loggers`` backends behind one ``log`` call;
+- :func:`save_checkpoint`, :func:`load_checkpoint`, :func:`rng_state`, :func:`set_rng_state`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import LossModule, SoftUpdate
+
+from envs import AUVTrackingEnv
+from sdamarl.diffusion import DiffusionPolicy, ema_copy, ema_update, make_diffusion_policy, sync
+from sdamarl.evaluation import TRACKING_THRESHOLD, tracking_metrics
+from sdamarl.labels import QualityLabeller
+from sdamarl.losses import BCRegularisedActorLoss, DiffusionActorLoss, DiffusionCandidates, TwinQLoss
+from sdamarl.networks import ACTION_KEY, OBS_KEY, make_ddpg_actor, make_twin_critic
+from sdamarl.replay import SourceTaggedReplayBuffer
+
+__all__ = [
+    "ACTOR_LOSSES",
+    "CRITIC_LOSSES",
+    "DIFFUSION_CRITIC_LOSSES",
+    "DIFFUSION_LOSSES",
+    "LOGGER_BACKENDS",
+    "TRANSITION_KEYS",
+    "MultiLogger",
+    "ResumableCollector",
+    "SDAMARLLearner",
+    "UpdateSchedule",
+    "batch_stats",
+    "check_choices",
+    "evaluate",
+    "load_checkpoint",
+    "make_env",
+    "make_exploration_policy",
+    "make_logger",
+    "register_loss",
+    "rng_state",
+    "save_checkpoint",
+    "seed_everything",
+    "set_rng_state",
+    "store_transitions",
+]
+
+#: What a transition keeps in the replay buffer (labels are computed before storing).
+TRANSITION_KEYS: tuple = (
+    OBS_KEY,
+    ACTION_KEY,
+    ("next", *OBS_KEY),
+    ("next", "agents", "reward"),
+    ("next", "terminated"),
+    ("next", "done"),
+)
+
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+
+
+# ------------------------------------------------------------------------------------ config checks
+def check_choices(cfg: DictConfig, choices: Mapping[str, Sequence[Any]]) -> None:
+    """Raise ``ValueError`` naming the key and the allowed values for every enum-like option.
+
+    ``choices`` maps dotted keys to allowed values; a list-valued option (e.g. a list of logger
+    backends) is checked element by element.
+    """
+    for key, allowed in choices.items():
+        value = OmegaConf.select(cfg, key)
+        values = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else [value]
+        for v in values:
+            if v not in allowed:
+                raise ValueError(f"bad value for {key!r}: {v!r}; allowed: {list(allowed)}")
+
+
+# ------------------------------------------------------------------------------------ seeding / RNG
+def seed_everything(seed: int) -> None:
+    """Seed python ``random``, NumPy's global RNG and torch's global RNG."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - TorchRL samplers draw from the global RNG
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict[str, Any]:
+    """Global RNG states (torch, numpy, python)."""
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),  # noqa: NPY002
+        "python": random.getstate(),
+    }
+
+
+def set_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])  # noqa: NPY002
+    random.setstate(state["python"])
+
+
+def make_env(env_cfg: Mapping[str, Any], num_envs: int, seed: int, device: str = "cpu") -> AUVTrackingEnv:
+    """``AUVTrackingEnv`` from the ``env`` config section (``scenario`` + any world keyword)."""
+    if isinstance(env_cfg, DictConfig):
+        kwargs = OmegaConf.to_container(env_cfg, resolve=True)
+    else:
+        kwargs = dict(env_cfg)
+    scenario = kwargs.pop("scenario", None)
+    return AUVTrackingEnv(scenario=scenario, num_envs=num_envs, device=device, seed=seed, **kwargs)
+
+
+# ------------------------------------------------------------------------------------ behaviour policy
+def make_exploration_policy(
+    actor: TensorDictModule,
+    env: AUVTrackingEnv,
+    sigma_init: float = 0.5,
+    sigma_end: float = 0.05,
+    annealing_num_steps: int = 100,
+) -> TensorDictSequential:
+    """DDPG actor + ``AdditiveGaussianModule`` (σ annealed linearly over ``annealing_num_steps``
+    calls of ``policy[-1].step()``); the spec projection clips the action to [-1, 1]."""
+    noise = AdditiveGaussianModule(
+        spec=env.full_action_spec,
+        sigma_init=float(sigma_init),
+        sigma_end=float(sigma_end),
+        annealing_num_steps=max(1, int(annealing_num_steps)),
+        action_key=ACTION_KEY,
+        device=env.device,
+    )
+    return TensorDictSequential(actor, noise)
+
+
+# ------------------------------------------------------------------------------------ collector
+class ResumableCollector:
+    """Synchronous collector over a batched env, resumable mid-episode.
+
+    Yields ``[num_envs, frames_per_batch // num_envs]`` TensorDicts (the layout of TorchRL's
+    ``Collector`` with a batched env) built from ``env.step_and_maybe_reset``, under
+    ``ExplorationType.RANDOM``. ``state_dict()`` holds the worlds' physical state, the env's
+    generator, the carried observation TensorDict and the running episode returns, so a restored
+    collector continues exactly where the saved one stopped (TorchRL's ``Collector.state_dict``
+    does not hold the runtime env state: it restarts episodes).
+
+    Each yielded batch also carries ``"episode_reward"`` ``[num_envs, T]``: the per-agent mean
+    return of the episode that ended at that step, NaN where no episode ended.
+    """
+
+    def __init__(
+        self,
+        env: AUVTrackingEnv,
+        policy: Callable[[TensorDictBase], TensorDictBase],
+        frames_per_batch: int,
+        total_frames: int,
+    ) -> None:
+        if frames_per_batch % env.num_envs:
+            raise ValueError(
+                f"frames_per_batch={frames_per_batch} must be a multiple of num_envs={env.num_envs}"
+            )
+        self.env, self.policy = env, policy
+        self.frames_per_batch, self.total_frames = int(frames_per_batch), int(total_frames)
+        self.steps_per_batch = self.frames_per_batch // env.num_envs
+        self.frames = 0
+        self._td: TensorDictBase | None = None
+        self._returns = torch.zeros(env.num_envs, device=env.device)
+
+    def __iter__(self) -> Iterator[TensorDictBase]:
+        while self.frames < self.total_frames:
+            yield self.next()
+
+    @torch.no_grad()
+    def next(self) -> TensorDictBase:
+        env = self.env
+        if self._td is None:
+            self._td = env.reset()
+        steps = []
+        with set_exploration_type(ExplorationType.RANDOM):
+            for _ in range(self.steps_per_batch):
+                td = self.policy(self._td)
+                td, self._td = env.step_and_maybe_reset(td)
+                self._returns += td.get(("next", "agents", "reward")).mean((-2, -1))
+                done = td.get(("next", "done")).reshape(-1)
+                ep = torch.where(done, self._returns, torch.full_like(self._returns, math.nan))
+                td.set("episode_reward", ep)
+                self._returns = torch.where(done, 0.0, self._returns)
+                steps.append(td)
+        self.frames += self.frames_per_batch
+        return torch.stack(steps, dim=1)
+
+    def state_dict(self) -> dict[str, Any]:
+        env = self.env
+        return {
+            "frames": self.frames,
+            # AUVTrackingEnv keeps its worlds in a plain dict (not in nn.Module.state_dict)
+            "env_state": {k: v.clone() for k, v in env._state.items()},
+            "env_generator": env._generator.get_state(),
+            "carrier": None if self._td is None else self._td.clone(),
+            "returns": self._returns.clone(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        env = self.env
+        self.frames = int(state["frames"])
+        env._state = {k: v.clone() for k, v in state["env_state"].items()}
+        env._generator.set_state(state["env_generator"])
+        self._td = None if state["carrier"] is None else state["carrier"].clone()
+        self._returns = state["returns"].clone()
+
+    def update_policy_weights_(self) -> None:  # same call as TorchRL collectors (weights are shared)
+        pass
+
+    def shutdown(self) -> None:
+        self.env.close(raise_if_closed=False)
+
+
+# ------------------------------------------------------------------------------------ replay
+def store_transitions(
+    batch: TensorDictBase,
+    rb: SourceTaggedReplayBuffer,
+    labeller: QualityLabeller | None,
+    supervised: bool = True,
+) -> dict[str, float]:
+    """Algorithm 3 lines 8-12 with Algorithm 2: flatten ``batch`` to transitions, label them,
+    store all as source 0 and the harvested ones (also) as source 1.
+
+    With ``supervised=False`` (or no labeller) nothing is labelled or harvested. Returns the
+    share of harvested steps and of valid agent-steps.
+    """
+    flat = batch.reshape(-1)
+    stats = {"harvest_share": 0.0, "label_share": 0.0}
+    harvest = None
+    if supervised and labeller is not None:
+        labels, harvest = labeller(flat)
+        stats = {"harvest_share": harvest.float().mean().item(), "label_share": labels.float().mean().item()}
+    data = flat.select(*TRANSITION_KEYS)
+    rb.extend(data, source=0)
+    if harvest is not None and harvest.any():
+        rb.extend(data[harvest], source=1)
+    return stats
+
+
+@dataclass
+class UpdateSchedule:
+    """Algorithm 3: no update until the buffer holds ``min_buffer`` (S_min) transitions, then
+    ``updates_per_step`` gradient updates every ``update_interval`` (I_update) frames."""
+
+    min_buffer: int
+    update_interval: int
+    updates_per_step: int
+    last_update_frame: int = 0
+
+    def due(self, frames: int, buffer_size: int) -> int:
+        """Number of gradient updates to run now (0 if none), given the frame counter."""
+        if buffer_size < self.min_buffer:
+            self.last_update_frame = frames
+            return 0
+        rounds = (frames - self.last_update_frame) // self.update_interval
+        self.last_update_frame += rounds * self.update_interval
+        return rounds * self.updates_per_step
+
+    def state_dict(self) -> dict[str, int]:
+        return {"last_update_frame": self.last_update_frame}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        self.last_update_frame = int(state["last_update_frame"])
+
+
+# ------------------------------------------------------------------------------------ losses registry
+#: Loss factories by config name. Each takes ``(learner, algo_cfg)`` and returns a LossModule.
+ACTOR_LOSSES: dict[str, Callable[..., LossModule]] = {}
+CRITIC_LOSSES: dict[str, Callable[..., LossModule]] = {}
+DIFFUSION_LOSSES: dict[str, Callable[..., LossModule]] = {}
+DIFFUSION_CRITIC_LOSSES: dict[str, Callable[..., LossModule]] = {}
+_REGISTRIES = {
+    "actor": ACTOR_LOSSES,
+    "critic": CRITIC_LOSSES,
+    "diffusion": DIFFUSION_LOSSES,
+    "diffusion_critic": DIFFUSION_CRITIC_LOSSES,
+}
+
+
+def register_loss(kind: str, name: str, factory: Callable[..., LossModule] | None = None):
+    """Register a loss factory ``(learner, algo_cfg) -> LossModule`` under ``algo.<kind>_loss=name``.
+
+    ``kind`` is ``"actor"``, ``"critic"``, ``"diffusion"`` or ``"diffusion_critic"``. Usable as a
+    decorator: ``@register_loss("actor", "td3_bc")``.
+    """
+    if kind not in _REGISTRIES:
+        raise ValueError(f"unknown loss kind {kind!r}; allowed: {list(_REGISTRIES)}")
+
+    def deco(fn):
+        _REGISTRIES[kind][name] = fn
+        return fn
+
+    return deco if factory is None else deco(factory)
+
+
+@register_loss("actor", "bc_regularised")
+def _bc_actor_loss(learner: SDAMARLLearner, a: DictConfig) -> LossModule:
+    return BCRegularisedActorLoss(
+        learner.actor,
+        learner.critic,
+        learner.ema_policy,
+        bc_coef=learner.bc_weight,
+        q_head=a.q_head,
+        diffusion_sampler=a.bc_sampler,
+        diffusion_steps=a.bc_steps,
+    )
+
+
+@register_loss("critic", "twin_q")
+def _twin_q_critic_loss(learner: SDAMARLLearner, a: DictConfig) -> LossModule:
+    return TwinQLoss(
+        learner.critic,
+        actor_network=learner.actor,
+        gamma=a.gamma,
+        policy_noise=a.target_policy_noise,
+        noise_clip=a.target_noise_clip,
+        loss_function=a.loss_function,
+    )
+
+
+@register_loss("diffusion", "diffusion_ql")
+def _diffusion_ql_loss(learner: SDAMARLLearner, a: DictConfig) -> LossModule:
+    return DiffusionActorLoss(learner.policy, learner.d_critic, eta=a.eta, grad_steps=a.grad_steps)
+
+
+@register_loss("diffusion_critic", "twin_q_max")
+def _twin_q_max_loss(learner: SDAMARLLearner, a: DictConfig) -> LossModule:
+    cand = DiffusionCandidates(
+        learner.ema_policy,
+        num_candidates=a.num_candidates,
+        sampler=a.candidate_sampler,
+        steps=a.candidate_steps,
+    )
+    return TwinQLoss(learner.d_critic, cand, gamma=a.gamma, loss_function=a.loss_function)
+
+
+def _total(out: TensorDictBase) -> torch.Tensor:
+    return sum(v for k, v in out.items() if k.startswith("loss_"))
+
+
+# ------------------------------------------------------------------------------------ learner
+class SDAMARLLearner:
+    """Networks, losses, optimisers and target updaters of Algorithm 3, and one update.
+
+    Normal agents: decentralised DDPG actors, centralised twin critics (targets from the target
+    actor), actor loss ``-Q + λ‖π(s) - a_diff(s)‖²`` with a_diff from the EMA diffusion policy.
+    Diffusion agents: per-agent diffusion actors (eq23-26) with their own twin critics whose
+    backup maximises over EMA-policy candidates (eq27-29). ``algo.diffusion=false`` drops the
+    diffusion agents (plain MADDPG with a twin-Q target, λ = 0); ``algo.supervised=false`` trains
+    them on mixed batches instead of harvested ones.
+
+    Args:
+        n_agents, obs_dim: sizes of the agent group.
+        net: the ``network`` config section; algo: the ``algo`` config section.
+        device: torch device.
+    """
+
+    def __init__(self, n_agents: int, obs_dim: int, net: DictConfig, algo: DictConfig, device="cpu") -> None:
+        self.algo, self.device = algo, device
+        self.actor = make_ddpg_actor(
+            n_agents, obs_dim, hidden=net.actor_hidden, depth=net.actor_depth, share_params=net.share_actor,
+            device=device,
+        )
+        self.critic = make_twin_critic(
+            n_agents, obs_dim, hidden=net.critic_hidden, depth=net.critic_depth,
+            share_params=net.share_critic, device=device,
+        )
+        self.diffusion = bool(algo.diffusion)
+        self.bc_weight = float(algo.bc_weight) if self.diffusion else 0.0
+        self.policy: DiffusionPolicy | None = None
+        self.ema_policy: DiffusionPolicy | None = None
+        self.d_critic = None
+        if self.diffusion:
+            self.policy = make_diffusion_policy(
+                n_agents, obs_dim, T=algo.diffusion_steps, schedule=algo.schedule, hidden=net.eps_hidden,
+                depth=net.eps_depth, share_params=net.share_eps, device=device,
+            )
+            self.ema_policy = ema_copy(self.policy)
+            self.d_critic = make_twin_critic(
+                n_agents, obs_dim, hidden=net.critic_hidden, depth=net.critic_depth,
+                share_params=net.share_critic, device=device,
+            )
+        for kind, name in (("actor", algo.actor_loss), ("critic", algo.critic_loss)) + (
+            (("diffusion", algo.diffusion_loss), ("diffusion_critic", algo.diffusion_critic_loss))
+            if self.diffusion
+            else ()
+        ):
+            if name not in _REGISTRIES[kind]:
+                allowed = list(_REGISTRIES[kind])
+                raise ValueError(f"bad value for 'algo.{kind}_loss': {name!r}; allowed: {allowed}")
+        self.actor_loss = ACTOR_LOSSES[algo.actor_loss](self, algo)
+        self.critic_loss = CRITIC_LOSSES[algo.critic_loss](self, algo)
+        if hasattr(self.actor_loss, "bc_coef"):
+            self.actor_loss.bc_coef = 0.0  # switched on once the diffusion policy is trained (ema_start)
+        self.updaters = [SoftUpdate(self.critic_loss, tau=algo.tau)]
+        lr = float(algo.lr)
+        self.optimisers: dict[str, torch.optim.Optimizer] = {
+            "actor": torch.optim.Adam(self.actor.parameters(), lr=float(algo.actor_lr or lr)),
+            "critic": torch.optim.Adam(self.critic.parameters(), lr=float(algo.critic_lr or lr)),
+        }
+        if self.diffusion:
+            self.diffusion_loss = DIFFUSION_LOSSES[algo.diffusion_loss](self, algo)
+            self.d_critic_loss = DIFFUSION_CRITIC_LOSSES[algo.diffusion_critic_loss](self, algo)
+            self.updaters.append(SoftUpdate(self.d_critic_loss, tau=algo.tau))
+            self.optimisers["diffusion"] = torch.optim.Adam(
+                self.policy.parameters(), lr=float(algo.diffusion_lr or lr)
+            )
+            self.optimisers["d_critic"] = torch.optim.Adam(
+                self.d_critic.parameters(), lr=float(algo.critic_lr or lr)
+            )
+        self.updates = 0
+        self.diffusion_updates = 0
+
+    # -------------------------------------------------------------- one update
+    def _step(self, name: str, loss: torch.Tensor, params) -> None:
+        opt = self.optimisers[name]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.algo.grad_clip:
+            torch.nn.utils.clip_grad_norm_(params, float(self.algo.grad_clip))
+        opt.step()
+
+    def update(self, rb: SourceTaggedReplayBuffer) -> dict[str, float]:
+        """One gradient update of every agent; returns the loss terms and diagnostics."""
+        a, log = self.algo, {}
+        # normal agents: mixed batch of both sources
+        batch = rb.sample(a.batch_size)
+        out = self.critic_loss(batch)
+        self._step("critic", _total(out), self.critic.parameters())
+        log.update(loss_critic=out["loss_qvalue"].item(), q_mean=out["q_mean"].item())
+        rb.update_priority(batch)
+        if self.updates % a.policy_delay == 0:
+            out = self.actor_loss(batch)
+            self._step("actor", _total(out), self.actor.parameters())
+            log.update(loss_actor_q=out["loss_q"].item(), loss_actor_bc=out["loss_bc_reg"].item())
+        # diffusion agents: harvested (source-1) batch, or mixed when unsupervised
+        if self.diffusion:
+            n1 = rb.size_per_source()[1]
+            d_batch = None
+            if a.supervised and n1 > 0:
+                d_batch = rb.sample_harvested(a.batch_size)
+            elif not a.supervised:
+                d_batch = rb.sample(a.batch_size)
+            if d_batch is not None:
+                out = self.d_critic_loss(d_batch)
+                self._step("d_critic", _total(out), self.d_critic.parameters())
+                log.update(loss_d_critic=out["loss_qvalue"].item(), d_q_mean=out["q_mean"].item())
+                if a.diffusion_priorities:
+                    rb.update_priority(d_batch)
+                out = self.diffusion_loss(d_batch)
+                self._step("diffusion", _total(out), self.policy.parameters())
+                log.update(loss_diffusion_bc=out["loss_bc"].item(), loss_diffusion_q=out["loss_q"].item())
+                self.diffusion_updates += 1
+                # EMA (Alg. 3): hard copy until ema_start, then every I_ema updates
+                if self.diffusion_updates < a.ema_start:
+                    sync(self.ema_policy, self.policy)
+                elif self.diffusion_updates % a.ema_interval == 0:
+                    ema_update(self.ema_policy, self.policy, a.ema_decay)
+                if self.diffusion_updates >= a.ema_start and hasattr(self.actor_loss, "bc_coef"):
+                    self.actor_loss.bc_coef = self.bc_weight
+        for u in self.updaters:
+            u.step()
+        self.updates += 1
+        return log
+
+    # -------------------------------------------------------------- policies / checkpoint
+    def modules(self) -> dict[str, torch.nn.Module]:
+        mods = {"actor": self.actor, "critic": self.critic, "critic_loss": self.critic_loss}
+        if self.diffusion:
+            mods.update(policy=self.policy, ema_policy=self.ema_policy, d_critic=self.d_critic,
+                        d_critic_loss=self.d_critic_loss)
+        return mods
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "modules": {k: m.state_dict() for k, m in self.modules().items()},
+            "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
+            "updates": self.updates,
+            "diffusion_updates": self.diffusion_updates,
+            "bc_coef": getattr(self.actor_loss, "bc_coef", 0.0),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any], optimisers: bool = True) -> None:
+        for k, m in self.modules().items():
+            m.load_state_dict(state["modules"][k])
+        if optimisers:
+            for k, o in self.optimisers.items():
+                o.load_state_dict(state["optimisers"][k])
+        self.updates, self.diffusion_updates = int(state["updates"]), int(state["diffusion_updates"])
+        if hasattr(self.actor_loss, "bc_coef"):
+            self.actor_loss.bc_coef = float(state["bc_coef"])
+
+
+# ------------------------------------------------------------------------------------ evaluation
+@torch.no_grad()
+def evaluate(
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    env: AUVTrackingEnv,
+    seed: int,
+    max_steps: int | None = None,
+    threshold: float = TRACKING_THRESHOLD,
+) -> dict[str, float]:
+    """One full episode in every world of ``env`` (reseeded with ``seed``, so every call faces the
+    same worlds) with ``policy`` in deterministic mode; returns :func:`tracking_metrics`."""
+    env.set_seed(seed)
+    steps = max_steps or env.cfg.max_steps
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(steps, policy, break_when_any_done=False)
+    return tracking_metrics(rollout, threshold)
+
+
+# ------------------------------------------------------------------------------------ logging
+class MultiLogger:
+    """Several ``torchrl.record.loggers`` behind one ``log(dict, step)``."""
+
+    def __init__(self, loggers: Sequence[Any]) -> None:
+        self.loggers = list(loggers)
+
+    def log(self, scalars: Mapping[str, float], step: int) -> None:
+        for name, value in scalars.items():
+            if value is None or (isinstance(value, float) and math.isnan(value)):
+                continue
+            for lg in self.loggers:
+                lg.log_scalar(name, float(value), step=step)
+
+    def log_hparams(self, cfg: DictConfig) -> None:
+        for lg in self.loggers:
+            try:
+                lg.log_hparams(cfg)
+            except Exception:  # hparams are a nicety; some backends reject nested dicts
+                pass
+
+
+def make_logger(
+    backends: str | Sequence[str], exp_name: str, folder: Path, project: str = "sdamarl"
+) -> MultiLogger:
+    """CSV / TensorBoard / W&B (offline) loggers writing under ``folder/logs``."""
+    from torchrl.record.loggers import CSVLogger, TensorboardLogger
+
+    names = [backends] if isinstance(backends, str) else list(backends)
+    bad = [b for b in names if b not in LOGGER_BACKENDS]
+    if bad:
+        raise ValueError(f"bad value for 'logger.backend': {bad}; allowed: {list(LOGGER_BACKENDS)}")
+    log_dir = str(Path(folder) / "logs")
+    loggers = []
+    for b in names:
+        if b == "csv":
+            loggers.append(CSVLogger(exp_name, log_dir=log_dir))
+        elif b == "tensorboard":
+            loggers.append(TensorboardLogger(exp_name, log_dir=log_dir))
+        elif b == "wandb":
+            from torchrl.record.loggers import WandbLogger
+
+            os.environ.setdefault("WANDB_MODE", "offline")
+            loggers.append(WandbLogger(exp_name, offline=True, save_dir=log_dir, project=project))
+    return MultiLogger(loggers)
+
+
+# ------------------------------------------------------------------------------------ checkpoints
+def save_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:
+    """``torch.save`` to a temporary file, then rename: a crash never leaves half a checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(dict(state), tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint file, or ``<folder>/checkpoint.pt`` when given a run folder."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    # the replay state holds TorchRL segment-tree objects: not loadable with weights_only
+    return torch.load(path, weights_only=False)
+
+
+def batch_stats(batch: TensorDictBase, threshold: float = TRACKING_THRESHOLD) -> dict[str, float]:
+    """Training-side numbers of one collected batch: mean finished-episode return, the share of
+    agent-steps within the tracking threshold and the mean reward per agent-step."""
+    ep = batch.get("episode_reward")
+    ep = ep[~torch.isnan(ep)]
+    norm_d = batch.get(("next", "agents", "info", "normalized_distance"))
+    return {
+        "train/episode_reward": ep.mean().item() if ep.numel() else math.nan,
+        "train/tracking_accuracy": (norm_d < threshold).float().mean().item(),
+        "train/reward": batch.get(("next", "agents", "reward")).mean().item(),
+    }

@@ -1,0 +1,191 @@
+"""End-to-end tests of the SDA-MARL training loop (recipes/sdamarl.py + sdamarl.trainer)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from sdamarl.evaluation import METRIC_KEYS
+from sdamarl.trainer import (
+    ResumableCollector,
+    UpdateSchedule,
+    evaluate,
+    load_checkpoint,
+    make_env,
+    make_exploration_policy,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}", ROOT / "recipes" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+sdamarl_recipe = _recipe("sdamarl")
+evaluate_recipe = _recipe("evaluate")
+
+TINY = [
+    "env.max_steps=20",
+    "env.n_obstacles=1",
+    "collector.num_envs=4",
+    "collector.frames_per_batch=40",
+    "collector.total_frames=400",
+    "explore.anneal_frames=200",
+    "network.actor_hidden=16",
+    "network.critic_hidden=16",
+    "network.eps_hidden=16",
+    "network.eps_depth=2",
+    "algo.batch_size=32",
+    "algo.min_buffer=80",
+    "algo.update_interval=40",
+    "algo.updates_per_step=2",
+    "algo.diffusion_steps=3",
+    "algo.num_candidates=3",
+    "algo.ema_start=3",
+    "algo.ema_interval=2",
+    "replay.capacity=2000",
+    "replay.source1_capacity=1000",
+    "eval.episodes=2",
+    "eval.interval=200",
+    "checkpoint.interval=200",
+    "logger.backend=[csv]",
+    "logger.progress=false",
+]
+
+
+def _run(tmp_path: Path, name: str, *extra: str) -> tuple[dict, Path]:
+    out = tmp_path / name
+    metrics = sdamarl_recipe.main([*TINY, f"out_dir={out}", *extra])
+    return metrics, out
+
+
+def _params(folder: Path) -> dict[str, torch.Tensor]:
+    state = load_checkpoint(folder)["learner"]["modules"]
+    return {f"{m}.{k}": v for m, sd in state.items() for k, v in sd.items() if isinstance(v, torch.Tensor)}
+
+
+def test_smoke_run_writes_run_folder(tmp_path, capsys):
+    metrics, out = _run(tmp_path, "smoke")
+    assert set(metrics) == set(METRIC_KEYS)
+    assert json.loads((out / "metrics.json").read_text()) == pytest.approx(metrics, nan_ok=True)
+    assert (out / "config.yaml").exists() and (out / "checkpoint.pt").exists()
+    assert list((out / "logs").rglob("*.csv"))
+    state = load_checkpoint(out)
+    assert state["counters"]["frames"] == 400 and state["learner"]["updates"] > 0
+    assert state["learner"]["diffusion_updates"] > 0
+    assert "track acc" in capsys.readouterr().out
+    table = evaluate_recipe.main([f"run={out}", "episodes=2", "baselines=false"])
+    assert set(next(iter(table["2v1"].values()))) == set(METRIC_KEYS)
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    straight, a = _run(tmp_path, "straight")
+    stopped, b = _run(tmp_path, "stopped", "stop_at=200")
+    assert stopped == {} and not (b / "metrics.json").exists()
+    resumed = sdamarl_recipe.main([f"resume={b}", "logger.progress=false"])
+    assert resumed == pytest.approx(straight, nan_ok=True, rel=0, abs=0)
+    pa, pb = _params(a), _params(b)
+    assert pa.keys() == pb.keys()
+    for k in pa:
+        assert torch.equal(pa[k], pb[k]), k
+
+
+@pytest.mark.parametrize("extra", [["algo.diffusion=false"], ["algo.supervised=false"], ["algo.bc_weight=0"]])
+def test_ablation_switches_run(tmp_path, extra):
+    metrics, out = _run(tmp_path, "ablation", "collector.total_frames=160", *extra)
+    assert set(metrics) == set(METRIC_KEYS)
+    state = load_checkpoint(out)["learner"]
+    if extra == ["algo.diffusion=false"]:
+        assert "policy" not in state["modules"] and state["bc_coef"] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("arg", "needle"),
+    [
+        ("algo.no_such_key=1", "algo.no_such_key"),
+        ("env.scenario=3v3", "env.scenario"),
+        ("logger.backend=[csv,mlflow]", "logger.backend"),
+        ("algo.schedule=quadratic", "algo.schedule"),
+        ("algo.actor_loss=nope", "algo.actor_loss"),
+        ("preset=nope", "preset"),
+        ("collector.frames_per_batch=41", "frames_per_batch"),
+        ("seed", "key=value"),
+    ],
+)
+def test_config_errors_name_the_key(tmp_path, arg, needle):
+    with pytest.raises(ValueError, match=needle) as err:
+        sdamarl_recipe.configure([*TINY, f"out_dir={tmp_path}", arg])
+    if "=" in arg and not arg.startswith("preset"):
+        assert "allowed" in str(err.value) or "multiple" in str(err.value)
+
+
+def test_paper_preset_loads():
+    cfg = sdamarl_recipe.configure(["preset=paper"])
+    assert cfg.algo.lr == 1e-3 and cfg.algo.gamma == 0.95 and cfg.algo.tau == 1e-2
+    assert cfg.algo.batch_size == 256 and cfg.replay.capacity == 1_000_000
+    assert cfg.algo.update_interval == 400 and cfg.algo.min_buffer == 4000
+    assert cfg.network.actor_hidden == 256
+    assert cfg.collector.total_frames == 4000 * 400
+
+
+def test_collector_state_dict_resumes_mid_episode():
+    def build():
+        torch.manual_seed(0)
+        env = make_env({"scenario": "2v1", "max_steps": 7, "n_obstacles": 0}, 3, seed=5)
+        from sdamarl.networks import make_ddpg_actor
+
+        actor = make_ddpg_actor(env.n_agents, env.obs_dim, hidden=8)
+        return ResumableCollector(env, make_exploration_policy(actor, env, 0.3, 0.3), 15, 60)
+
+    ref = build()
+    batches = [ref.next() for _ in range(4)]
+    col = build()
+    col.next(), col.next()
+    state, rng = col.state_dict(), torch.get_rng_state()
+    other = build()
+    other.load_state_dict(state)
+    torch.set_rng_state(rng)
+    for expected in batches[2:]:
+        got = other.next()
+        assert torch.equal(got["next", "agents", "observation"], expected["next", "agents", "observation"])
+        assert torch.equal(got["agents", "action"], expected["agents", "action"])
+    ep = torch.cat([b["episode_reward"].reshape(-1) for b in batches])
+    assert (~torch.isnan(ep)).sum() == 3 * (60 // (3 * 7))  # one return per finished episode
+
+
+def test_update_schedule():
+    s = UpdateSchedule(min_buffer=100, update_interval=40, updates_per_step=3)
+    assert s.due(40, 50) == 0
+    assert s.due(80, 120) == 0  # first frame count with a full buffer only starts the clock
+    assert s.due(120, 160) == 3
+    assert s.due(200, 240) == 6
+
+
+@pytest.mark.slow
+def test_short_run_beats_random_policy(tmp_path):
+    """A short seeded run (no diffusion agents, to stay short) tracks closer than a random policy."""
+    out = tmp_path / "learn"
+    metrics = sdamarl_recipe.main([
+        "env.max_steps=100", "collector.num_envs=16", "collector.frames_per_batch=320",
+        "collector.total_frames=32000", "explore.anneal_frames=24000", "algo.diffusion=false",
+        "algo.updates_per_step=20", "algo.update_interval=320", "algo.min_buffer=2000",
+        "replay.capacity=50000", "replay.source1_capacity=1000", "eval.episodes=16",
+        "eval.interval=32000", "checkpoint.interval=32000", "logger.backend=[csv]", "logger.progress=false",
+        f"out_dir={out}",
+    ])
+    env = make_env({"scenario": "2v1", "max_steps": 100}, 16, seed=1000003)
+    rand = evaluate(None, env, 1000003)
+    assert not math.isnan(metrics["mean_distance"])
+    assert metrics["mean_distance"] < 0.9 * rand["mean_distance"]
+    assert metrics["episode_reward"] > rand["episode_reward"]
