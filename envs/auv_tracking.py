@@ -271,6 +271,15 @@ class AUVTrackingEnv(EnvBase):
         st = self._state
         return self.current(pos, t, st["current_offset"], st["current_drift"])
 
+    def _fly(self, state, thrust, t, offset, drift, held, **contacts):
+        """All sub-steps of one decision, in chunks of ``compile_chunk`` fused sub-steps."""
+        cfg, done = self.cfg, 0
+        while done < cfg.substeps:
+            n = min(cfg.compile_chunk, cfg.substeps - done)
+            state = self._substeps(state, thrust, t + done * cfg.dt, offset, drift, held, n, **contacts)
+            done += n
+        return state
+
     def _advance(self, action: torch.Tensor) -> None:
         cfg, st = self.cfg, self._state
         thrust = physics.thrust_force(action, cfg.auv.max_thrust).unbind(-1)
@@ -281,35 +290,23 @@ class AUVTrackingEnv(EnvBase):
         held = None
         if cfg.current_update == "decision" and cfg.current_strength > 0:
             held = self.current.velocity_xy(start[0], start[1], t, offset, drift)
-        state, done = start, 0
-        while done < cfg.substeps:  # free flight of every world, in fused chunks
-            n = min(cfg.compile_chunk, cfg.substeps - done)
-            state = self._substeps(state, thrust, t + done * cfg.dt, offset, drift, held, n)
-            done += n
+        state = self._fly(start, thrust, t, offset, drift, held)  # every world, no contacts
         pos, vel = torch.stack(state[:3], -1), torch.stack(state[3:], -1)
         if near is not None:  # worlds near a contact: redo them with contact forces
             idx, kinds = near
-            sub = tuple(c[idx] for c in start)
             obstacles = None
             if kinds.pop("obstacle"):
                 obstacles = (*st["obs_centre"][idx].unbind(-1), st["obs_radius"][idx])
-            sub_held = None if held is None else tuple(h[idx] for h in held)
-            sub_thrust, sub_t = tuple(f[idx] for f in thrust), t[idx]
-            done = 0
-            while done < cfg.substeps:
-                n = min(cfg.compile_chunk, cfg.substeps - done)
-                sub = self._substeps(
-                    sub,
-                    sub_thrust,
-                    sub_t + done * cfg.dt,
-                    offset[idx],
-                    drift[idx],
-                    sub_held,
-                    n,
-                    obstacles=obstacles,
-                    **kinds,
-                )
-                done += n
+            sub = self._fly(
+                tuple(c[idx] for c in start),
+                tuple(f[idx] for f in thrust),
+                t[idx],
+                offset[idx],
+                drift[idx],
+                None if held is None else tuple(h[idx] for h in held),
+                obstacles=obstacles,
+                **kinds,
+            )
             pos[idx], vel[idx] = torch.stack(sub[:3], -1), torch.stack(sub[3:], -1)
         st["pos"], st["vel"] = pos, vel
         st["time"] = t + cfg.decision_period
