@@ -72,6 +72,25 @@ def bench_vmas(n_agents: int, b: int, steps: int, repeats: int) -> float:
     return _median_rate(run, b * n_agents * steps, repeats)
 
 
+def profile(scenario: str, b: int, steps: int) -> None:
+    """Where the time of a compiled expert rollout goes: the top operators by self CPU time."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile_physics=True, max_steps=10**6)
+    expert = PursuitExpert(env)
+    td = env.rollout(steps, expert, break_when_any_done=False)[..., -1]["next"]  # warm-up, compile
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        env.rollout(steps, expert, break_when_any_done=False, auto_reset=False, tensordict=td)
+        wall = time.perf_counter() - t0
+    print(
+        f"{scenario}, {b} worlds, {steps} decisions: {b * env.n_agents * steps / wall:.3g} agent-steps/s "
+        f"under the profiler"
+    )
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=20))
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--scenarios", nargs="+", default=["2v1", "8v3"])
@@ -85,8 +104,16 @@ def main(argv: list[str] | None = None) -> None:
         help="also time the torch.compile'd physics sub-step",
     )
     p.add_argument("--vmas", action=argparse.BooleanOptionalAction, default=True)
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="profile one compiled expert rollout of the last scenario and size instead",
+    )
     args = p.parse_args(argv)
     torch.manual_seed(0)
+    if args.profile:
+        profile(args.scenarios[-1], args.sizes[-1], args.steps)
+        return
 
     cols = ["scenario", "worlds", "agents", "step eager", "rollout eager"]
     if args.compile:
