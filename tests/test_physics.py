@@ -200,3 +200,19 @@ def test_fused_integrator_with_contact_selection_matches_reference():
     assert torch.allclose(env._state["vel"], ref_vel, atol=1e-4)
     # the collision really happened: AUV 1 was pushed along +x
     assert ref_vel[0, 1, 0] > 0.05
+
+
+def test_compiled_physics_matches_eager():
+    def run(compiled):
+        env = AUVTrackingEnv(scenario="4v2", num_envs=3, seed=5, compile_physics=compiled, substeps=20)
+        td = env.reset()
+        env._state["pos"][0, 1] = env._state["pos"][0, 0] + torch.tensor([2.5, 0.0, 0.0])  # a contact
+        td = env._observe(False)
+        gen = torch.Generator().manual_seed(1)
+        for _ in range(2):
+            td["agents", "action"] = 2 * torch.rand(3, 4, 3, generator=gen) - 1
+            td = env.step(td)["next"]
+        return env._state["pos"], env._state["vel"]
+
+    (pe, ve), (pc, vc) = run(False), run(True)
+    assert torch.allclose(pe, pc, atol=1e-3) and torch.allclose(ve, vc, atol=1e-4)
