@@ -18,10 +18,10 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from envs import AUVTrackingEnv, PursuitExpert  # noqa: E402
-from sdamarl.config import load_config, run_dir, save_config  # noqa: E402
-from sdamarl.evaluation import format_table, tracking_metrics  # noqa: E402
-from sdamarl.plotting import plot_trajectories_3d  # noqa: E402
+from envs import AUVTrackingEnv, PursuitExpert
+from sdamarl.config import load_config, run_dir, save_config
+from sdamarl.evaluation import format_table, tracking_metrics
+from sdamarl.plotting import plot_trajectories_3d
 
 POLICIES = ("expert", "random")
 
@@ -69,7 +69,8 @@ def _obstacles(rollout):
     if "obstacles" not in rollout.keys():
         return None
     first = rollout[0, 0]
-    return first["obstacles", "position"].cpu().numpy(), first["obstacles", "radius"].squeeze(-1).cpu().numpy()
+    centres = first["obstacles", "position"].cpu().numpy()
+    return centres, first["obstacles", "radius"].squeeze(-1).cpu().numpy()
 
 
 if __name__ == "__main__":

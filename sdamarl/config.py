@@ -49,7 +49,8 @@ def load_config(
     if preset:
         path = default.with_name(f"{default.stem}_{preset[-1]}.yaml")
         if not path.exists():
-            options = sorted(p.stem.removeprefix(default.stem + "_") for p in default.parent.glob(f"{default.stem}_*.yaml"))
+            found = default.parent.glob(f"{default.stem}_*.yaml")
+            options = sorted(p.stem.removeprefix(default.stem + "_") for p in found)
             raise ValueError(f"unknown preset {preset[-1]!r}; allowed: {options}")
         base = _merge(base, OmegaConf.load(path), f"preset {path.name}")
     return _merge(base, OmegaConf.from_dotlist(argv), "command line")

@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tensordict import TensorDictBase  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from tensordict import TensorDictBase
 
 
 def plot_trajectories_3d(

@@ -5,8 +5,7 @@ import math
 import pytest
 import torch
 
-from envs import AUVTrackingEnv, WorldConfig
-from envs import physics
+from envs import AUVTrackingEnv, WorldConfig, physics
 from envs.config import CurrentParams
 
 CFG = WorldConfig()
