@@ -149,6 +149,18 @@ class AUVTrackingEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self._generator.manual_seed(int(seed) % (2**63))
 
+    def get_world_state(self) -> dict:
+        """A copy of every world's state and of the env's generator (for exact checkpoints)."""
+        return {
+            "state": {k: v.clone() for k, v in self._state.items()},
+            "generator": self._generator.get_state(),
+        }
+
+    def set_world_state(self, world_state: dict) -> None:
+        """Restore what :meth:`get_world_state` returned: the run continues exactly."""
+        self._state = {k: v.clone().to(self.device) for k, v in world_state["state"].items()}
+        self._generator.set_state(world_state["generator"])
+
     def _rand(self, *shape) -> torch.Tensor:
         return torch.rand(shape, generator=self._generator, device=self.device)
 

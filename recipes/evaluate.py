@@ -27,8 +27,15 @@ KEYS = ("run", "seed", "episodes", "baselines", "device", "threads", "out")
 
 
 def parse(argv: list[str]):
-    args = {"run": None, "seed": None, "episodes": None, "baselines": True, "device": None, "threads": None,
-            "out": None}
+    args = {
+        "run": None,
+        "seed": None,
+        "episodes": None,
+        "baselines": True,
+        "device": None,
+        "threads": None,
+        "out": None,
+    }
     env_over = []
     for arg in argv:
         if "=" not in arg:

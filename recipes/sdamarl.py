@@ -29,16 +29,13 @@ from sdamarl.evaluation import format_table
 from sdamarl.labels import QualityLabeller
 from sdamarl.replay import SourceTaggedReplayBuffer
 from sdamarl.trainer import (
-    ACTOR_LOSSES,
-    CRITIC_LOSSES,
-    DIFFUSION_CRITIC_LOSSES,
-    DIFFUSION_LOSSES,
     LOGGER_BACKENDS,
     ResumableCollector,
     SDAMARLLearner,
     UpdateSchedule,
     batch_stats,
     check_choices,
+    check_loss_names,
     evaluate,
     load_checkpoint,
     make_env,
@@ -60,15 +57,17 @@ CHOICES = {
     "algo.bc_sampler": SAMPLERS,
     "algo.loss_function": ("l2", "l1", "smooth_l1"),
     "algo.q_head": ("first", "min", "mean"),
-    "algo.actor_loss": tuple(ACTOR_LOSSES),
-    "algo.critic_loss": tuple(CRITIC_LOSSES),
-    "algo.diffusion_loss": tuple(DIFFUSION_LOSSES),
-    "algo.diffusion_critic_loss": tuple(DIFFUSION_CRITIC_LOSSES),
 }
 
 
 RESUME_KEYS = (
-    "resume", "stop_at", "collector.total_frames", "logger", "eval.interval", "checkpoint.interval", "threads"
+    "resume",
+    "stop_at",
+    "collector.total_frames",
+    "logger",
+    "eval.interval",
+    "checkpoint.interval",
+    "threads",
 )
 
 
@@ -89,6 +88,7 @@ def configure(argv: list[str]):
         saved.out_dir = str(folder)
         cfg = saved
     check_choices(cfg, CHOICES)
+    check_loss_names(cfg.algo)  # registered names (sdamarl.trainer.register_loss) or "module:factory"
     if cfg.collector.frames_per_batch % cfg.collector.num_envs:
         raise ValueError(
             f"bad value for 'collector.frames_per_batch': {cfg.collector.frames_per_batch} must be a "
@@ -113,15 +113,23 @@ def main(argv: list[str]) -> dict:
     # line 2: MADDPG model (normal agents) + diffusion agents, losses, optimisers, target updaters
     learner = SDAMARLLearner(env.n_agents, env.obs_dim, cfg.network, a, cfg.device)
     behaviour = make_exploration_policy(
-        learner.actor, env, cfg.explore.sigma_init, cfg.explore.sigma_end,
+        learner.actor,
+        env,
+        cfg.explore.sigma_init,
+        cfg.explore.sigma_end,
         annealing_num_steps=cfg.explore.anneal_frames // c.frames_per_batch,
     )
     collector = ResumableCollector(env, behaviour, c.frames_per_batch, c.total_frames)
 
     # line 3: replay buffer with source identifiers; quality labelling of Algorithms 1-2
     rb = SourceTaggedReplayBuffer(
-        capacity=cfg.replay.capacity, source1_capacity=cfg.replay.source1_capacity, alpha=cfg.replay.alpha,
-        beta=cfg.replay.beta, batch_size=a.batch_size, seed=cfg.seed, device=cfg.device,
+        capacity=cfg.replay.capacity,
+        source1_capacity=cfg.replay.source1_capacity,
+        alpha=cfg.replay.alpha,
+        beta=cfg.replay.beta,
+        batch_size=a.batch_size,
+        seed=cfg.seed,
+        device=cfg.device,
     )
     lab = cfg.labels
     labeller = QualityLabeller(lab.eps_min, math.radians(lab.theta_threshold_deg), lab.min_ratio)
@@ -132,11 +140,19 @@ def main(argv: list[str]) -> dict:
     curve: list[dict] = []
 
     def checkpoint():
-        save_checkpoint(out / "checkpoint.pt", {
-            "counters": counters, "curve": curve, "learner": learner.state_dict(),
-            "exploration": behaviour[-1].state_dict(), "collector": collector.state_dict(),
-            "replay": rb.state_dict(), "schedule": schedule.state_dict(), "rng": rng_state(),
-        })
+        save_checkpoint(
+            out / "checkpoint.pt",
+            {
+                "counters": counters,
+                "curve": curve,
+                "learner": learner.state_dict(),
+                "exploration": behaviour[-1].state_dict(),
+                "collector": collector.state_dict(),
+                "replay": rb.state_dict(),
+                "schedule": schedule.state_dict(),
+                "rng": rng_state(),
+            },
+        )
 
     if cfg.resume:
         state = load_checkpoint(out)
@@ -159,14 +175,20 @@ def main(argv: list[str]) -> dict:
         counters["frames"] = frames = collector.frames
         stats = store_transitions(batch, rb, labeller, supervised=a.diffusion and a.supervised)
         # line 12-23: once |buffer| >= S_min, every I_update frames: update all agents
-        losses: dict[str, float] = {}
+        losses: dict[str, list[float]] = {}
         for _ in range(schedule.due(frames, len(rb))):
-            losses = learner.update(rb)
+            for k, v in learner.update(rb).items():
+                losses.setdefault(k, []).append(v)
+        losses = {k: sum(v) / len(v) for k, v in losses.items()}  # mean over the round
         behaviour[-1].step()  # anneal the exploration noise once per batch
         sizes = rb.size_per_source()
         scalars = {
-            **batch_stats(batch, cfg.eval.threshold), **stats, **losses,
-            "buffer/source0": sizes[0], "buffer/source1": sizes[1], "updates": learner.updates,
+            **batch_stats(batch, cfg.eval.threshold),
+            **stats,
+            **losses,
+            "buffer/source0": sizes[0],
+            "buffer/source1": sizes[1],
+            "updates": learner.updates,
             "sigma": behaviour[-1].sigma.item(),
             "frames_per_s": (frames - f0) / (time.perf_counter() - t0),
         }
@@ -177,8 +199,9 @@ def main(argv: list[str]) -> dict:
             scalars.update({f"eval/{k}": v for k, v in last_eval.items()})
         logger.log(scalars, frames)
         bar.update(frames - bar.n)
-        bar.set_postfix(reward=f"{scalars['train/reward']:.3f}",
-                        acc=f"{last_eval.get('tracking_accuracy', math.nan):.1%}")
+        bar.set_postfix(
+            reward=f"{scalars['train/reward']:.3f}", acc=f"{last_eval.get('tracking_accuracy', math.nan):.1%}"
+        )
         if frames >= counters["next_checkpoint"] or frames >= stop:
             counters["next_checkpoint"] += cfg.checkpoint.interval
             checkpoint()

@@ -1,5 +1,6 @@
 # python recipes/sdamarl.py [preset=paper] [key=value ...]
-# CPU default: finishes in about 15 minutes on 2 cores and learns 2v1 (see docs/training.md).
+# CPU default: 2v1 in about 11 minutes on 2 cores (57 % tracking accuracy, expert 74 %);
+# docs/training.md has its learning curve.
 seed: 0
 device: cpu
 threads: null            # torch.set_num_threads; null keeps torch's default
@@ -9,15 +10,15 @@ stop_at: null            # frames: checkpoint and stop there, as if interrupted 
 env:                     # scenario + any AUVTrackingEnv keyword, e.g. env.current_strength=0.5
   scenario: 2v1          # 2v1 | 4v2 | 6v2 | 8v3
   max_steps: 400         # decisions per episode (L_e)
-  compile_physics: false
+  compile_physics: true  # torch.compile'd physics: ~10 s to compile, then ~5x faster steps
 collector:
-  num_envs: 32           # worlds stepped together
-  frames_per_batch: 512  # world-steps per collected batch (a multiple of num_envs)
-  total_frames: 256000   # world-steps of training (one frame = one decision of one world)
+  num_envs: 128          # worlds stepped together
+  frames_per_batch: 1024 # world-steps per collected batch (a multiple of num_envs)
+  total_frames: 512000   # world-steps of training (one frame = one decision of one world)
 explore:                 # Gaussian noise on the DDPG actions, annealed linearly per batch
-  sigma_init: 0.5
+  sigma_init: 0.3
   sigma_end: 0.05
-  anneal_frames: 192000
+  anneal_frames: 400000
 network:
   actor_hidden: 128
   actor_depth: 2
@@ -25,9 +26,9 @@ network:
   critic_hidden: 128
   critic_depth: 2
   share_critic: true     # centralised ego-first critic, shared parameters
-  eps_hidden: 128
-  eps_depth: 3
-  share_eps: false       # one diffusion network per AUV
+  eps_hidden: 64
+  eps_depth: 2
+  share_eps: true        # one diffusion network for all AUVs (false: one per AUV, the paper)
 algo:
   diffusion: true        # false: no diffusion agents (plain MADDPG + twin-Q target, bc weight 0)
   supervised: true       # false: diffusion agents learn from all transitions (no quality labels)
@@ -37,29 +38,30 @@ algo:
   actor_lr: null         # null = lr
   critic_lr: null
   diffusion_lr: null
-  batch_size: 256
+  batch_size: 512
   min_buffer: 4000       # S_min: transitions before the first update
-  update_interval: 512   # I_update: frames between update rounds
+  update_interval: 1024  # I_update: frames between update rounds
   updates_per_step: 32   # gradient updates per round
   policy_delay: 1        # DDPG actor update every k critic updates
+  diffusion_interval: 4  # diffusion agents update every k updates of the normal agents (paper: 1)
   grad_clip: null
   target_policy_noise: 0.2   # TD3 target smoothing of the normal agents' backup
   target_noise_clip: 0.5
   loss_function: l2      # l2 | l1 | smooth_l1
   q_head: first          # DDPG actor's Q: first | min | mean
-  bc_weight: 0.5         # λ of the DDPG actor's behaviour-cloning term
+  bc_weight: 0.1         # λ of the DDPG actor's behaviour-cloning term
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
   diffusion_steps: 5     # T
   schedule: vp           # vp | linear | cosine
-  grad_steps: null       # truncated BPTT through the last k reverse steps (null = all)
-  num_candidates: 10     # |A| of eq29
+  grad_steps: 1          # truncated BPTT through the last k reverse steps (null = all)
+  num_candidates: 4      # |A| of eq29
   candidate_sampler: ddim  # ddpm | ddim
-  candidate_steps: null  # reverse steps of the candidates (null = T)
+  candidate_steps: 2     # DDIM steps of the candidates (null = T)
   bc_sampler: ddim       # sampler of a_diff in the DDPG actor's BC term
-  bc_steps: null
+  bc_steps: 2
   ema_decay: 0.995
   ema_interval: 5        # I_ema: updates between EMA steps
-  ema_start: 1000        # hard-copy the EMA net until this many diffusion updates; BC starts then
+  ema_start: 200         # hard-copy the EMA net until this many diffusion updates; BC starts then
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.trainer.register_loss
   critic_loss: twin_q
@@ -72,15 +74,15 @@ labels:                  # Algorithm 1 (eq30-eq34b) and the harvest rule of Algo
 replay:
   capacity: 300000       # source-0 partition
   source1_capacity: 150000
-  alpha: 0.6
+  alpha: 0.0             # priority exponent; 0 = uniform replay
   beta: 0.4
 eval:
-  interval: 32000        # frames between evaluations (and one at the end)
-  episodes: 32           # worlds, one full episode each, deterministic DDPG actor
+  interval: 51200        # frames between evaluations (and one at the end)
+  episodes: 128          # worlds, one full episode each, deterministic DDPG actor
   seed: 1000003
   threshold: 0.08
 checkpoint:
-  interval: 64000        # frames between checkpoints (and one at the end)
+  interval: 102400       # frames between checkpoints (and one at the end)
 logger:
   backend: [csv, tensorboard]   # any of csv | tensorboard | wandb (offline) | none
   project: sdamarl

@@ -19,7 +19,7 @@ def _allowed_keys(cfg: DictConfig, prefix: str = "") -> list[str]:
     for key, value in cfg.items():
         name = f"{prefix}{key}"
         keys.append(name)
-        if isinstance(value, DictConfig) and not value.is_missing("__never__"):
+        if isinstance(value, DictConfig):
             keys += _allowed_keys(value, f"{name}.")
     return keys
 

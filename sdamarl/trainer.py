@@ -19,6 +19,7 @@ The recipe ``recipes/sdamarl.py`` wires them in the order of the algorithm box:
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import random
@@ -57,12 +58,14 @@ __all__ = [
     "UpdateSchedule",
     "batch_stats",
     "check_choices",
+    "check_loss_names",
     "evaluate",
     "load_checkpoint",
     "make_env",
     "make_exploration_policy",
     "make_logger",
     "register_loss",
+    "resolve_loss",
     "rng_state",
     "save_checkpoint",
     "seed_everything",
@@ -212,9 +215,7 @@ class ResumableCollector:
         env = self.env
         return {
             "frames": self.frames,
-            # AUVTrackingEnv keeps its worlds in a plain dict (not in nn.Module.state_dict)
-            "env_state": {k: v.clone() for k, v in env._state.items()},
-            "env_generator": env._generator.get_state(),
+            "world": env.get_world_state(),
             "carrier": None if self._td is None else self._td.clone(),
             "returns": self._returns.clone(),
         }
@@ -222,8 +223,7 @@ class ResumableCollector:
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         env = self.env
         self.frames = int(state["frames"])
-        env._state = {k: v.clone() for k, v in state["env_state"].items()}
-        env._generator.set_state(state["env_generator"])
+        env.set_world_state(state["world"])
         self._td = None if state["carrier"] is None else state["carrier"].clone()
         self._returns = state["returns"].clone()
 
@@ -357,6 +357,36 @@ def _twin_q_max_loss(learner: SDAMARLLearner, a: DictConfig) -> LossModule:
     return TwinQLoss(learner.d_critic, cand, gamma=a.gamma, loss_function=a.loss_function)
 
 
+LOSS_KEYS = {
+    "actor": "actor_loss",
+    "critic": "critic_loss",
+    "diffusion": "diffusion_loss",
+    "diffusion_critic": "diffusion_critic_loss",
+}
+
+
+def resolve_loss(kind: str, name: str) -> Callable[..., LossModule]:
+    """The factory registered as ``name`` for ``kind``, or ``"package.module:function"``."""
+    if name in _REGISTRIES[kind]:
+        return _REGISTRIES[kind][name]
+    key, allowed = f"algo.{LOSS_KEYS[kind]}", [*_REGISTRIES[kind], "<package.module>:<factory>"]
+    if isinstance(name, str) and ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as err:
+            msg = f"bad value for {key!r}: cannot import {name!r} ({err}); allowed: {allowed}"
+            raise ValueError(msg) from None
+    raise ValueError(f"bad value for {key!r}: {name!r}; allowed: {allowed}")
+
+
+def check_loss_names(algo: DictConfig) -> None:
+    """Raise ``ValueError`` for a loss name that is neither registered nor importable."""
+    kinds = ["actor", "critic"] + (["diffusion", "diffusion_critic"] if algo.diffusion else [])
+    for kind in kinds:
+        resolve_loss(kind, algo[LOSS_KEYS[kind]])
+
+
 def _total(out: TensorDictBase) -> torch.Tensor:
     return sum(v for k, v in out.items() if k.startswith("loss_"))
 
@@ -381,12 +411,20 @@ class SDAMARLLearner:
     def __init__(self, n_agents: int, obs_dim: int, net: DictConfig, algo: DictConfig, device="cpu") -> None:
         self.algo, self.device = algo, device
         self.actor = make_ddpg_actor(
-            n_agents, obs_dim, hidden=net.actor_hidden, depth=net.actor_depth, share_params=net.share_actor,
+            n_agents,
+            obs_dim,
+            hidden=net.actor_hidden,
+            depth=net.actor_depth,
+            share_params=net.share_actor,
             device=device,
         )
         self.critic = make_twin_critic(
-            n_agents, obs_dim, hidden=net.critic_hidden, depth=net.critic_depth,
-            share_params=net.share_critic, device=device,
+            n_agents,
+            obs_dim,
+            hidden=net.critic_hidden,
+            depth=net.critic_depth,
+            share_params=net.share_critic,
+            device=device,
         )
         self.diffusion = bool(algo.diffusion)
         self.bc_weight = float(algo.bc_weight) if self.diffusion else 0.0
@@ -395,24 +433,27 @@ class SDAMARLLearner:
         self.d_critic = None
         if self.diffusion:
             self.policy = make_diffusion_policy(
-                n_agents, obs_dim, T=algo.diffusion_steps, schedule=algo.schedule, hidden=net.eps_hidden,
-                depth=net.eps_depth, share_params=net.share_eps, device=device,
+                n_agents,
+                obs_dim,
+                T=algo.diffusion_steps,
+                schedule=algo.schedule,
+                hidden=net.eps_hidden,
+                depth=net.eps_depth,
+                share_params=net.share_eps,
+                device=device,
             )
             self.ema_policy = ema_copy(self.policy)
             self.d_critic = make_twin_critic(
-                n_agents, obs_dim, hidden=net.critic_hidden, depth=net.critic_depth,
-                share_params=net.share_critic, device=device,
+                n_agents,
+                obs_dim,
+                hidden=net.critic_hidden,
+                depth=net.critic_depth,
+                share_params=net.share_critic,
+                device=device,
             )
-        for kind, name in (("actor", algo.actor_loss), ("critic", algo.critic_loss)) + (
-            (("diffusion", algo.diffusion_loss), ("diffusion_critic", algo.diffusion_critic_loss))
-            if self.diffusion
-            else ()
-        ):
-            if name not in _REGISTRIES[kind]:
-                allowed = list(_REGISTRIES[kind])
-                raise ValueError(f"bad value for 'algo.{kind}_loss': {name!r}; allowed: {allowed}")
-        self.actor_loss = ACTOR_LOSSES[algo.actor_loss](self, algo)
-        self.critic_loss = CRITIC_LOSSES[algo.critic_loss](self, algo)
+        check_loss_names(algo)
+        self.actor_loss = resolve_loss("actor", algo.actor_loss)(self, algo)
+        self.critic_loss = resolve_loss("critic", algo.critic_loss)(self, algo)
         if hasattr(self.actor_loss, "bc_coef"):
             self.actor_loss.bc_coef = 0.0  # switched on once the diffusion policy is trained (ema_start)
         self.updaters = [SoftUpdate(self.critic_loss, tau=algo.tau)]
@@ -422,8 +463,8 @@ class SDAMARLLearner:
             "critic": torch.optim.Adam(self.critic.parameters(), lr=float(algo.critic_lr or lr)),
         }
         if self.diffusion:
-            self.diffusion_loss = DIFFUSION_LOSSES[algo.diffusion_loss](self, algo)
-            self.d_critic_loss = DIFFUSION_CRITIC_LOSSES[algo.diffusion_critic_loss](self, algo)
+            self.diffusion_loss = resolve_loss("diffusion", algo.diffusion_loss)(self, algo)
+            self.d_critic_loss = resolve_loss("diffusion_critic", algo.diffusion_critic_loss)(self, algo)
             self.updaters.append(SoftUpdate(self.d_critic_loss, tau=algo.tau))
             self.optimisers["diffusion"] = torch.optim.Adam(
                 self.policy.parameters(), lr=float(algo.diffusion_lr or lr)
@@ -457,7 +498,7 @@ class SDAMARLLearner:
             self._step("actor", _total(out), self.actor.parameters())
             log.update(loss_actor_q=out["loss_q"].item(), loss_actor_bc=out["loss_bc_reg"].item())
         # diffusion agents: harvested (source-1) batch, or mixed when unsupervised
-        if self.diffusion:
+        if self.diffusion and self.updates % a.diffusion_interval == 0:
             n1 = rb.size_per_source()[1]
             d_batch = None
             if a.supervised and n1 > 0:
@@ -490,8 +531,12 @@ class SDAMARLLearner:
     def modules(self) -> dict[str, torch.nn.Module]:
         mods = {"actor": self.actor, "critic": self.critic, "critic_loss": self.critic_loss}
         if self.diffusion:
-            mods.update(policy=self.policy, ema_policy=self.ema_policy, d_critic=self.d_critic,
-                        d_critic_loss=self.d_critic_loss)
+            mods.update(
+                policy=self.policy,
+                ema_policy=self.ema_policy,
+                d_critic=self.d_critic,
+                d_critic_loss=self.d_critic_loss,
+            )
         return mods
 
     def state_dict(self) -> dict[str, Any]:

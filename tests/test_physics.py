@@ -96,14 +96,16 @@ def test_obstacle_and_boundary_contact_values():
 
 def test_current_is_divergence_free_and_scales():
     cur = physics.DoubleGyreCurrent(CurrentParams(), strength=1.0)
-    pos = (torch.rand(4, 16, 3) * 4000 - 2000).requires_grad_(True)
-    t = torch.rand(4, 1) * 3600
-    offset, drift = torch.rand(4, 2) * 2, torch.zeros(4, 3)
+    gen = torch.Generator().manual_seed(0)
+    pos = (torch.rand(4, 16, 3, generator=gen, dtype=torch.float64) * 4000 - 2000).requires_grad_(True)
+    t = torch.rand(4, 1, generator=gen, dtype=torch.float64) * 3600
+    offset = torch.rand(4, 2, generator=gen, dtype=torch.float64) * 2
+    drift = torch.zeros(4, 3, dtype=torch.float64)
     u = cur(pos, t, offset, drift)
     du_dx = torch.autograd.grad(u[..., 0].sum(), pos, retain_graph=True)[0][..., 0]
     dv_dy = torch.autograd.grad(u[..., 1].sum(), pos)[0][..., 1]
     scale = u.detach().abs().max() / 2000
-    assert (du_dx + dv_dy).abs().max() < 1e-3 * scale  # incompressible (eq2 consistent)
+    assert (du_dx + dv_dy).abs().max() < 1e-9 * scale  # incompressible (eq2 consistent), float64
     assert u[..., 2].abs().max() == 0
     assert u.detach().norm(dim=-1).max() <= 0.25 * 1.5 + 1e-6  # peak gyre speed (1 + 2 eps) pi A
     half = physics.DoubleGyreCurrent(CurrentParams(), strength=0.5)(pos.detach(), t, offset, drift)

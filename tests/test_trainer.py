@@ -37,6 +37,7 @@ evaluate_recipe = _recipe("evaluate")
 
 TINY = [
     "env.max_steps=20",
+    "env.compile_physics=false",
     "env.n_obstacles=1",
     "collector.num_envs=4",
     "collector.frames_per_batch=40",
@@ -118,6 +119,7 @@ def test_ablation_switches_run(tmp_path, extra):
         ("logger.backend=[csv,mlflow]", "logger.backend"),
         ("algo.schedule=quadratic", "algo.schedule"),
         ("algo.actor_loss=nope", "algo.actor_loss"),
+        ("algo.critic_loss=no_such_module:factory", "algo.critic_loss"),
         ("preset=nope", "preset"),
         ("collector.frames_per_batch=41", "frames_per_batch"),
         ("seed", "key=value"),
@@ -167,7 +169,8 @@ def test_collector_state_dict_resumes_mid_episode():
 def test_update_schedule():
     s = UpdateSchedule(min_buffer=100, update_interval=40, updates_per_step=3)
     assert s.due(40, 50) == 0
-    assert s.due(80, 120) == 0  # first frame count with a full buffer only starts the clock
+    assert s.due(80, 120) == 3  # every update_interval frames once the buffer holds min_buffer
+    assert s.due(100, 140) == 0
     assert s.due(120, 160) == 3
     assert s.due(200, 240) == 6
 
@@ -176,14 +179,28 @@ def test_update_schedule():
 def test_short_run_beats_random_policy(tmp_path):
     """A short seeded run (no diffusion agents, to stay short) tracks closer than a random policy."""
     out = tmp_path / "learn"
-    metrics = sdamarl_recipe.main([
-        "env.max_steps=100", "collector.num_envs=16", "collector.frames_per_batch=320",
-        "collector.total_frames=32000", "explore.anneal_frames=24000", "algo.diffusion=false",
-        "algo.updates_per_step=20", "algo.update_interval=320", "algo.min_buffer=2000",
-        "replay.capacity=50000", "replay.source1_capacity=1000", "eval.episodes=16",
-        "eval.interval=32000", "checkpoint.interval=32000", "logger.backend=[csv]", "logger.progress=false",
-        f"out_dir={out}",
-    ])
+    metrics = sdamarl_recipe.main(
+        [
+            "env.max_steps=100",
+            "env.compile_physics=false",
+            "collector.num_envs=16",
+            "collector.frames_per_batch=320",
+            "collector.total_frames=32000",
+            "explore.anneal_frames=24000",
+            "algo.diffusion=false",
+            "algo.updates_per_step=20",
+            "algo.update_interval=320",
+            "algo.min_buffer=2000",
+            "replay.capacity=50000",
+            "replay.source1_capacity=1000",
+            "eval.episodes=16",
+            "eval.interval=32000",
+            "checkpoint.interval=32000",
+            "logger.backend=[csv]",
+            "logger.progress=false",
+            f"out_dir={out}",
+        ]
+    )
     env = make_env({"scenario": "2v1", "max_steps": 100}, 16, seed=1000003)
     rand = evaluate(None, env, 1000003)
     assert not math.isnan(metrics["mean_distance"])
