@@ -79,7 +79,10 @@ def profile(scenario: str, b: int, steps: int) -> None:
 
     env = AUVTrackingEnv(scenario=scenario, num_envs=b, seed=0, compile_physics=True, max_steps=10**6)
     expert = PursuitExpert(env)
-    td = env.rollout(steps, expert, break_when_any_done=False)[..., -1]["next"]  # warm-up, compile
+    td = env.reset()
+    for _ in range(3):  # warm-up: compile the free and the contact-subset graphs
+        td = env.rollout(steps, expert, break_when_any_done=False, auto_reset=False, tensordict=td)
+        td = td[..., -1]["next"]
     with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
         t0 = time.perf_counter()
         env.rollout(steps, expert, break_when_any_done=False, auto_reset=False, tensordict=td)
