@@ -203,6 +203,7 @@ def test_short_run_beats_random_policy(tmp_path):
     )
     env = make_env({"scenario": "2v1", "max_steps": 100}, 16, seed=1000003)
     rand = evaluate(None, env, 1000003)
+    print(f"learned: {metrics}\nrandom: {rand}")
     assert not math.isnan(metrics["mean_distance"])
     assert metrics["mean_distance"] < 0.9 * rand["mean_distance"]
     assert metrics["episode_reward"] > rand["episode_reward"]
