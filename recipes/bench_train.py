@@ -23,14 +23,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sdamarl.config import load_config
-from sdamarl.labels import QualityLabeller
-from sdamarl.replay import SourceTaggedReplayBuffer
 from sdamarl.trainer import (
     ResumableCollector,
     SDAMARLLearner,
     UpdateSchedule,
     make_env,
     make_exploration_policy,
+    make_labeller,
+    make_replay_buffer,
     seed_everything,
     store_transitions,
 )
@@ -57,16 +57,8 @@ def bench_variant(overrides: list[str], frames: int, repeats: int) -> dict[str, 
     behaviour = make_exploration_policy(learner.actor, env, cfg.explore.sigma_init, cfg.explore.sigma_end)
     warm = max(a.min_buffer, c.frames_per_batch)
     collector = ResumableCollector(env, behaviour, c.frames_per_batch, warm + frames)
-    rb = SourceTaggedReplayBuffer(
-        capacity=cfg.replay.capacity,
-        source1_capacity=cfg.replay.source1_capacity,
-        alpha=cfg.replay.alpha,
-        beta=cfg.replay.beta,
-        batch_size=a.batch_size,
-        seed=cfg.seed,
-    )
-    lab = cfg.labels
-    labeller = QualityLabeller(lab.eps_min, math.radians(lab.theta_threshold_deg), lab.min_ratio)
+    rb = make_replay_buffer(cfg.replay, a.batch_size, cfg.seed, cfg.device)
+    labeller = make_labeller(cfg.labels)
     schedule = UpdateSchedule(a.min_buffer, a.update_interval, a.updates_per_step)
     supervised = a.diffusion and a.supervised
 

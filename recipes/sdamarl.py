@@ -26,8 +26,6 @@ from envs.config import SCENARIOS
 from sdamarl.config import load_config, run_dir, save_config
 from sdamarl.diffusion import SAMPLERS, SCHEDULES
 from sdamarl.evaluation import format_table
-from sdamarl.labels import QualityLabeller
-from sdamarl.replay import SourceTaggedReplayBuffer
 from sdamarl.trainer import (
     LOGGER_BACKENDS,
     ResumableCollector,
@@ -40,7 +38,9 @@ from sdamarl.trainer import (
     load_checkpoint,
     make_env,
     make_exploration_policy,
+    make_labeller,
     make_logger,
+    make_replay_buffer,
     rng_state,
     save_checkpoint,
     seed_everything,
@@ -122,17 +122,8 @@ def main(argv: list[str]) -> dict:
     collector = ResumableCollector(env, behaviour, c.frames_per_batch, c.total_frames)
 
     # line 3: replay buffer with source identifiers; quality labelling of Algorithms 1-2
-    rb = SourceTaggedReplayBuffer(
-        capacity=cfg.replay.capacity,
-        source1_capacity=cfg.replay.source1_capacity,
-        alpha=cfg.replay.alpha,
-        beta=cfg.replay.beta,
-        batch_size=a.batch_size,
-        seed=cfg.seed,
-        device=cfg.device,
-    )
-    lab = cfg.labels
-    labeller = QualityLabeller(lab.eps_min, math.radians(lab.theta_threshold_deg), lab.min_ratio)
+    rb = make_replay_buffer(cfg.replay, a.batch_size, cfg.seed, cfg.device)
+    labeller = make_labeller(cfg.labels)
     schedule = UpdateSchedule(a.min_buffer, a.update_interval, a.updates_per_step)
 
     logger = make_logger(cfg.logger.backend, out.name, out, cfg.logger.project)

@@ -63,7 +63,9 @@ __all__ = [
     "load_checkpoint",
     "make_env",
     "make_exploration_policy",
+    "make_labeller",
     "make_logger",
+    "make_replay_buffer",
     "register_loss",
     "resolve_loss",
     "rng_state",
@@ -314,6 +316,26 @@ def register_loss(kind: str, name: str, factory: Callable[..., LossModule] | Non
         return fn
 
     return deco if factory is None else deco(factory)
+
+
+def make_replay_buffer(
+    replay: DictConfig, batch_size: int, seed: int, device="cpu"
+) -> SourceTaggedReplayBuffer:
+    """The source-tagged buffer of Algorithm 3 line 2 from the ``replay`` config section."""
+    return SourceTaggedReplayBuffer(
+        capacity=replay.capacity,
+        source1_capacity=replay.source1_capacity,
+        alpha=replay.alpha,
+        beta=replay.beta,
+        batch_size=batch_size,
+        seed=seed,
+        device=device,
+    )
+
+
+def make_labeller(labels: DictConfig) -> QualityLabeller:
+    """Algorithm 1 / 2 settings from the ``labels`` config section (angle in degrees)."""
+    return QualityLabeller(labels.eps_min, math.radians(labels.theta_threshold_deg), labels.min_ratio)
 
 
 @register_loss("actor", "bc_regularised")
