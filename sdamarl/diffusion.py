@@ -343,6 +343,12 @@ class DiffusionPolicy(nn.Module):
             return x_T.to(obs.dtype)
         return torch.randn(shape, generator=generator, device=obs.device, dtype=obs.dtype)
 
+    def _predict_x0(self, x: Tensor, i: int, sched, obs: Tensor) -> Tensor:
+        """x̂0 from the predicted noise at reverse step ``i`` (Step 2), clipped to the action box."""
+        eps = self._eps(x, sched.labels[i], obs)
+        x0 = x * sched.sqrt_recip_alpha_bars[i] - eps * sched.sqrt_recipm1_alpha_bars[i]
+        return self._clip(x0) if self.clip_x0 else x0
+
     def _eps(self, x: Tensor, label: int, obs: Tensor) -> Tensor:
         t = torch.full(x.shape[:-1], label, dtype=torch.long, device=x.device)
         return self.eps_net(x, t, obs)
@@ -399,10 +405,7 @@ class DiffusionPolicy(nn.Module):
         x = self._x_T(obs, x_T, generator)
 
         def step(x: Tensor, i: int) -> Tensor:
-            eps = self._eps(x, sched.labels[i], obs)
-            x0 = x * sched.sqrt_recip_alpha_bars[i] - eps * sched.sqrt_recipm1_alpha_bars[i]
-            if self.clip_x0:
-                x0 = self._clip(x0)
+            x0 = self._predict_x0(x, i, sched, obs)
             mean = sched.posterior_mean_coef1[i] * x0 + sched.posterior_mean_coef2[i] * x
             if i == 0 or deterministic:
                 return mean
@@ -430,10 +433,7 @@ class DiffusionPolicy(nn.Module):
         x = self._x_T(obs, x_T, generator)
 
         def step(x: Tensor, i: int) -> Tensor:
-            eps = self._eps(x, sched.labels[i], obs)
-            x0 = x * sched.sqrt_recip_alpha_bars[i] - eps * sched.sqrt_recipm1_alpha_bars[i]
-            if self.clip_x0:
-                x0 = self._clip(x0)
+            x0 = self._predict_x0(x, i, sched, obs)
             eps = (x - sched.sqrt_alpha_bars[i] * x0) / sched.sqrt_one_minus_alpha_bars[i]
             ab_s = sched.alpha_bars_prev[i]
             return ab_s.sqrt() * x0 + (1.0 - ab_s).sqrt() * eps

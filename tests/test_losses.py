@@ -8,6 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
+from test_diffusion import LinEps  # the same hand-checkable ε-network
 from torch import nn
 from torchrl.objectives import SoftUpdate
 
@@ -23,18 +24,6 @@ from sdamarl.networks import make_ddpg_actor, make_twin_critic
 B, N, OD, A = 4, 2, 5, 3
 OBS, ACT = ("agents", "observation"), ("agents", "action")
 NEXT_OBS = ("next", "agents", "observation")
-
-
-class LinEps(nn.Module):
-    def __init__(self) -> None:
-        super().__init__()
-        self.w = nn.Parameter(torch.tensor([0.5, -0.3, 0.2]))
-        self.u = nn.Parameter(torch.tensor(0.1))
-        self.calls: list[bool] = []
-
-    def forward(self, x, t, obs):
-        self.calls.append(torch.is_grad_enabled())
-        return self.w * x + self.u * obs[..., :3] + 0.05 * t.unsqueeze(-1).to(x.dtype)
 
 
 class LinQ(nn.Module):
