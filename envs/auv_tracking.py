@@ -301,7 +301,7 @@ class AUVTrackingEnv(EnvBase):
         start = tuple(c.contiguous() for c in (*pos.unbind(-1), *vel.unbind(-1)))
         held = None
         if cfg.current_update == "decision" and cfg.current_strength > 0:
-            held = self.current.velocity_xy(start[0], start[1], t, offset, drift)
+            held = tuple(c.contiguous() for c in st["current"][..., :2].unbind(-1))  # from _observe
         state = self._fly(start, thrust, t, offset, drift, held)  # every world, no contacts
         pos, vel = torch.stack(state[:3], -1), torch.stack(state[3:], -1)
         if near is not None:  # worlds near a contact: redo them with contact forces
@@ -353,7 +353,7 @@ class AUVTrackingEnv(EnvBase):
         b, n, t = self.num_envs, self.n_agents, self.n_targets
         pos, vel = st["pos"], st["vel"]
         scale, vscale = cfg.ring_radius, self.top_speed
-        current = self._current_at(pos, st["time"])
+        current = st["current"] = self._current_at(pos, st["time"])  # held over the next decision
 
         # targets, the assigned one first (§4.1 scheduling), then the others in index order
         order = torch.argsort(
