@@ -20,9 +20,9 @@ from omegaconf import OmegaConf
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import PursuitExpert
-from sdamarl.algorithms import get_algorithm
 from sdamarl.evaluation import format_table
-from sdamarl.trainer import evaluate, load_checkpoint, make_env
+from sdamarl.runs import load_run
+from sdamarl.trainer import evaluate
 
 KEYS = ("run", "seed", "episodes", "baselines", "device", "threads", "out")
 
@@ -55,30 +55,17 @@ def parse(argv: list[str]):
 
 def main(argv: list[str]) -> dict:
     args, env_over = parse(argv)
-    folder = Path(args["run"])
-    if not (folder / "config.yaml").exists():
-        raise ValueError(f"bad value for 'run': {str(folder)!r} is not a run folder (no config.yaml)")
-    cfg = OmegaConf.load(folder / "config.yaml")
-    OmegaConf.set_struct(cfg.env, False)
-    cfg.env = OmegaConf.merge(cfg.env, OmegaConf.from_dotlist(env_over).get("env", {}))
-    device = args["device"] or cfg.device
     if args["threads"]:
         torch.set_num_threads(int(args["threads"]))
-    seed = cfg.eval.seed if args["seed"] is None else int(args["seed"])
-    episodes = cfg.eval.episodes if args["episodes"] is None else int(args["episodes"])
-    env = make_env(cfg.env, episodes, seed, device)
-    cfg.device = device
-    name = cfg.get("algorithm", "sdamarl")
-    algo = get_algorithm(name)(cfg, env)
-    state = load_checkpoint(folder)
-    algo.make_learner(None).load_state_dict(state["learner"], optimisers=False)
-    algo.load_state_dict(state["algorithm"])
-    frames = state["counters"]["frames"]
-    policies = {f"{name}@{frames}": algo.eval_policy}
+    overrides = OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
+    run = load_run(args["run"], args["episodes"], args["seed"], overrides, args["device"])
+    policies = {f"{run.algorithm}@{run.frames}": run.policy}
     if args["baselines"]:
-        policies.update(expert=PursuitExpert(env), random=None)
-    thr = cfg.eval.threshold
-    results = {cfg.env.scenario: {n: evaluate(p, env, seed, threshold=thr) for n, p in policies.items()}}
+        policies.update(expert=PursuitExpert(run.env), random=None)
+    scenario = run.cfg.env.scenario
+    results = {
+        scenario: {n: evaluate(p, run.env, run.seed, threshold=run.threshold) for n, p in policies.items()}
+    }
     print(format_table(results))
     if args["out"]:
         Path(args["out"]).write_text(json.dumps(results, indent=2))

@@ -126,6 +126,7 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
         "batches": 0,
         "next_eval": cfg.eval.interval,
         "next_checkpoint": cfg.checkpoint.interval,
+        "wall_s": 0.0,  # training wall time (evaluations included), summed over resumed pieces
     }
     curve: list[dict] = []
 
@@ -152,12 +153,14 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
             rb.load_state_dict(state["replay"])
         set_rng_state(state["rng"])
         counters, curve = state["counters"], state["curve"]
+        counters.setdefault("wall_s", math.nan)  # a checkpoint from before wall time was counted
 
     stop = min(c.total_frames, cfg.stop_at or c.total_frames)
     bar = progress_bar(
         c.total_frames, enabled=cfg.logger.progress and not quiet, initial=counters["frames"], unit="frame"
     )
     t0, f0, last_eval = time.perf_counter(), counters["frames"], {}
+    wall0 = counters["wall_s"]
     try:
         with StopOnSignal() as signals:  # SIGINT/SIGTERM: finish the batch, checkpoint, stop (resumable)
             while counters["frames"] < stop and not signals.requested:
@@ -187,12 +190,13 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
                 if rb is not None:
                     sizes = rb.size_per_source()
                     scalars.update({"buffer/source0": sizes[0], "buffer/source1": sizes[1]})
+                counters["wall_s"] = wall0 + time.perf_counter() - t0
                 if frames >= counters["next_eval"] or frames >= c.total_frames:
                     counters["next_eval"] += cfg.eval.interval
                     last_eval = evaluate(
                         algo.eval_policy, eval_env, cfg.eval.seed, threshold=cfg.eval.threshold
                     )
-                    curve.append({"frames": frames, **last_eval})
+                    curve.append({"frames": frames, "wall_s": counters["wall_s"], **last_eval})
                     scalars.update({f"eval/{k}": v for k, v in last_eval.items()})
                 logger.log(scalars, frames)
                 bar.update(frames - bar.n)

@@ -597,6 +597,10 @@ def evaluate(
     return tracking_metrics(rollout, threshold)
 
 
+#: the x-axes of a curve entry (not metrics): frames and training wall time at the evaluation
+CURVE_AXES = ("frames", "wall_s")
+
+
 def final_metrics(curve: Sequence[Mapping[str, float]], last_k: int = 3) -> dict[str, Any]:
     """What ``metrics.json`` holds: the last evaluation's metrics (flat, the keys of
     :func:`tracking_metrics`) and ``mean_last_<k>``, their mean over the last ``k`` evaluations
@@ -604,7 +608,7 @@ def final_metrics(curve: Sequence[Mapping[str, float]], last_k: int = 3) -> dict
     if not curve:
         raise ValueError("no evaluation in the curve: nothing to report")
     tail = list(curve[-last_k:])
-    keys = [k for k in tail[-1] if k != "frames"]
+    keys = [k for k in tail[-1] if k not in CURVE_AXES]
     mean = {k: sum(float(e[k]) for e in tail) / len(tail) for k in keys}
     return {
         **{k: tail[-1][k] for k in keys},

@@ -1,0 +1,1 @@
+"""The benchmark of ``recipes/benchmark.py``: cells, runners, robustness, statistics, tables, figures."""

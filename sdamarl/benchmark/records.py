@@ -1,0 +1,195 @@
+"""What a benchmark folder holds, read back as plain data for the statistics, tables and figures.
+
+    data = load_benchmark("runs/benchmark-quick")
+    [r for r in data.records if r.group == "sdamarl" and r.scenario == "2v1" and r.done]
+
+A benchmark folder (written by ``recipes/benchmark.py``)::
+
+    benchmark.yaml                               the resolved benchmark config (groups, studies, ...)
+    cells/<group>/<scenario>/seed<k>/            an ordinary run folder of the group's recipe
+    cells/<group>/<scenario>/seed<k>.log         its console output (training and robustness)
+        cell.json                                {"status": "done" | "failed", "wall_s", "command", ...}
+        robustness.json                          {condition: tracking metrics} of the trained policy
+    reference/<scenario>/metrics.json            {"expert": metrics, "random": metrics} on the eval worlds
+
+A cell is one (group, scenario, seed); a *group* is one configuration (an algorithm and its
+overrides: ``sdamarl``, ``maddpg``, ``sdamarl_T10``, ``sdamarl_no_bc``, ...) and a *study* an
+ordered list of groups compared together (``main``, ``diffusion_steps``, ``ablation``): a group can
+be in several studies (the default SDA-MARL is T = 5 of the sweep and the full model of the
+ablation), and its cells are trained once.
+
+A seed's score on a metric is :meth:`CellRecord.score`: the mean of the run's last three
+evaluations (``metrics.json``'s ``mean_last_3``), not one noisy point.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+__all__ = ["BenchmarkData", "CellRecord", "GroupSpec", "load_benchmark"]
+
+#: metrics.json's key of the seed score (the mean of the last 3 evaluations)
+SCORE_KEY = "mean_last_3"
+
+
+@dataclass(frozen=True)
+class GroupSpec:
+    """One configuration of the benchmark: ``algorithm``'s recipe with ``overrides``.
+
+    ``params`` are the swept values a figure needs (``{"diffusion_steps": 10}``)."""
+
+    name: str
+    label: str
+    algorithm: str
+    overrides: tuple[str, ...] = ()
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class CellRecord:
+    """One (group, scenario, seed) cell and what its run folder holds (None where absent)."""
+
+    group: str
+    scenario: str
+    seed: int
+    folder: Path
+    status: str  # "done" | "failed" | "pending" (not run, or interrupted: resumable)
+    metrics: dict[str, Any] | None = None  # metrics.json: last evaluation (flat) + mean_last_3
+    curve: list[dict[str, float]] | None = None  # curve.json: every evaluation, with frames, wall_s
+    robustness: dict[str, dict[str, float]] | None = None  # robustness.json
+    wall_s: float | None = None  # wall time of the cell's training process (cell.json)
+
+    @property
+    def done(self) -> bool:
+        return self.status == "done" and self.metrics is not None
+
+    def score(self, metric: str) -> float:
+        """The seed's value of ``metric``: the mean over its last evaluations."""
+        if not self.done:
+            raise ValueError(f"cell {self.group}/{self.scenario}/seed{self.seed} is {self.status}: no score")
+        scores = self.metrics[SCORE_KEY]
+        if metric not in scores:
+            raise ValueError(f"unknown metric {metric!r}; allowed: {sorted(scores)}")
+        return float(scores[metric])
+
+
+@dataclass
+class BenchmarkData:
+    root: Path
+    groups: dict[str, GroupSpec]
+    studies: dict[str, list[str]]  # study -> group names, in order (the first is the reference one)
+    scenarios: list[str]
+    seeds: list[int]
+    total_frames: int
+    records: list[CellRecord]
+    references: dict[str, dict[str, dict[str, float]]]  # scenario -> {"expert"|"random": metrics}
+    scenarios_of: dict[str, list[str]] = field(default_factory=dict)  # study -> its scenarios
+
+    def cells(self, group: str, scenario: str, done_only: bool = True) -> list[CellRecord]:
+        """The records of ``group`` on ``scenario``, by seed."""
+        out = [r for r in self.records if r.group == group and r.scenario == scenario]
+        return sorted((r for r in out if r.done or not done_only), key=lambda r: r.seed)
+
+    def scores(self, group: str, scenario: str, metric: str) -> list[float]:
+        """Per-seed scores (finished cells only), by seed."""
+        return [r.score(metric) for r in self.cells(group, scenario)]
+
+    def label(self, group: str) -> str:
+        return self.groups[group].label
+
+    def study_scenarios(self, study: str) -> list[str]:
+        """The scenarios ``study`` runs on (the main ``scenarios`` unless it has its own)."""
+        return self.scenarios_of.get(study, self.scenarios)
+
+
+def cell_folder(root: str | Path, group: str, scenario: str, seed: int) -> Path:
+    return Path(root) / "cells" / group / scenario / f"seed{seed}"
+
+
+def _json(path: Path) -> Any:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def read_cell(root: Path, group: str, scenario: str, seed: int) -> CellRecord:
+    folder = cell_folder(root, group, scenario, seed)
+    cell = _json(folder / "cell.json") or {}
+    metrics = _json(folder / "metrics.json")
+    status = cell.get("status", "pending")
+    if status == "done" and metrics is None:
+        status = "failed"  # the process ended without its metrics: report, do not score
+    wall = cell.get("wall_s")
+    return CellRecord(
+        group=group,
+        scenario=scenario,
+        seed=seed,
+        folder=folder,
+        status=status,
+        metrics=metrics,
+        curve=_json(folder / "curve.json"),
+        robustness=_json(folder / "robustness.json"),
+        wall_s=None if wall is None or (isinstance(wall, float) and math.isnan(wall)) else float(wall),
+    )
+
+
+def groups_from_config(cfg: Any) -> dict[str, GroupSpec]:
+    out = {}
+    for name, g in cfg.groups.items():
+        g = OmegaConf.to_container(g, resolve=True) if not isinstance(g, dict) else g
+        out[name] = GroupSpec(
+            name=name,
+            label=g.get("label", name),
+            algorithm=g.get("algorithm", name),
+            overrides=tuple(g.get("overrides", ())),
+            params=dict(g.get("params", {})),
+        )
+    return out
+
+
+def load_benchmark(root: str | Path) -> BenchmarkData:
+    """Read ``root`` (a folder written by ``recipes/benchmark.py``): every cell of its config,
+    finished or not, and the reference rows."""
+    root = Path(root)
+    if not (root / "benchmark.yaml").exists():
+        raise ValueError(f"{str(root)!r} is not a benchmark folder (no benchmark.yaml)")
+    cfg = OmegaConf.load(root / "benchmark.yaml")
+    groups = groups_from_config(cfg)
+    studies = {s: list(g) for s, g in cfg.studies.items()}
+    scenarios, seeds = list(cfg.scenarios), [int(s) for s in cfg.seeds]
+    records = [
+        read_cell(root, g, sc, seed)
+        for g, scs in group_scenarios(cfg).items()
+        for sc in scs
+        for seed in seeds
+    ]
+    per_study = {s: study_scenarios(cfg, s) for s in studies}
+    refs = {}
+    for sc in dict.fromkeys(s for ss in per_study.values() for s in ss):
+        m = _json(root / "reference" / sc / "metrics.json")
+        if m is not None:
+            refs[sc] = m
+    frames = int(cfg.total_frames)
+    return BenchmarkData(root, groups, studies, scenarios, seeds, frames, records, refs, per_study)
+
+
+def study_scenarios(cfg: Any, study: str) -> list[str]:
+    """The scenarios of ``study``: its ``study_scenarios`` entry, else the main ``scenarios``."""
+    own = (cfg.get("study_scenarios") or {}).get(study)
+    return list(own) if own else list(cfg.scenarios)
+
+
+def group_scenarios(cfg: Any) -> dict[str, list[str]]:
+    """Every group of a study and the union of its studies' scenarios (in the main order first)."""
+    out: dict[str, list[str]] = {}
+    for study, groups in cfg.studies.items():
+        for g in groups:
+            if g not in cfg.groups:
+                raise ValueError(f"study {study!r} names unknown group {g!r}; groups: {sorted(cfg.groups)}")
+            have = out.setdefault(g, [])
+            have.extend(s for s in study_scenarios(cfg, study) if s not in have)
+    return out

@@ -1,0 +1,106 @@
+"""Load a finished (or checkpointed) run folder of any recipe and roll out its evaluation policy.
+
+    run = load_run("runs/sdamarl-2v1-...", episodes=16, env_overrides={"current_strength": 2.0})
+    metrics = evaluate(run.policy, run.env, run.seed, threshold=run.threshold)
+    rollout = run.rollout()          # [episodes, max_steps] TensorDict, deterministic policy
+
+The world is the run's own (``config.yaml``'s ``env``) unless ``env_overrides`` change it; a
+scenario with another agent count or observation size than the trained one raises when the
+policy first acts. Used by ``recipes/evaluate.py``, the benchmark's robustness study and the
+replay/figure tools.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from envs import AUVTrackingEnv
+from sdamarl.algorithms import get_algorithm
+from sdamarl.trainer import load_checkpoint, make_env
+
+__all__ = ["LoadedRun", "load_run"]
+
+
+@dataclass
+class LoadedRun:
+    """A run's resolved config, an evaluation world, its deterministic policy and its frames."""
+
+    folder: Path
+    cfg: DictConfig
+    env: AUVTrackingEnv
+    policy: Callable[[TensorDictBase], TensorDictBase]
+    algorithm: str
+    frames: int
+    seed: int
+
+    @property
+    def threshold(self) -> float:
+        return float(self.cfg.eval.threshold)
+
+    def rollout(self, steps: int | None = None, seed: int | None = None) -> TensorDictBase:
+        """One full episode in every world (reseeded with ``seed``, default the run's eval seed)."""
+        self.env.set_seed(self.seed if seed is None else seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self.env.rollout(steps or self.env.cfg.max_steps, self.policy, break_when_any_done=False)
+
+
+def load_run(
+    folder: str | Path,
+    episodes: int | None = None,
+    seed: int | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    device: str | None = None,
+) -> LoadedRun:
+    """Rebuild ``folder``'s algorithm on an evaluation world and load its checkpoint's weights.
+
+    ``episodes`` worlds (default the run's ``eval.episodes``), reseeded with ``seed`` (default
+    ``eval.seed``: the worlds every evaluation of the run faced); ``env_overrides`` are world
+    keywords merged into the run's ``env`` section (nested groups as dicts or dotted keys).
+    """
+    folder = Path(folder)
+    if not (folder / "config.yaml").exists():
+        raise ValueError(f"bad value for 'run': {str(folder)!r} is not a run folder (no config.yaml)")
+    if not (folder / "checkpoint.pt").exists():
+        raise ValueError(f"bad value for 'run': {str(folder)!r} has no checkpoint.pt (not trained yet)")
+    cfg = OmegaConf.load(folder / "config.yaml")
+    OmegaConf.set_struct(cfg, False)
+    if env_overrides:
+        dotted = [f"{k}={_yaml(v)}" for k, v in _flatten(dict(env_overrides)).items()]
+        cfg.env = OmegaConf.merge(cfg.env, OmegaConf.from_dotlist(dotted))
+    if device:
+        cfg.device = device
+    seed = int(cfg.eval.seed if seed is None else seed)
+    episodes = int(cfg.eval.episodes if episodes is None else episodes)
+    env = make_env(cfg.env, episodes, seed, cfg.device)
+    name = cfg.get("algorithm", "sdamarl")
+    algo = get_algorithm(name)(cfg, env)
+    state = load_checkpoint(folder)
+    algo.make_learner(None).load_state_dict(state["learner"], optimisers=False)
+    algo.load_state_dict(state["algorithm"])
+    return LoadedRun(folder, cfg, env, algo.eval_policy, name, int(state["counters"]["frames"]), seed)
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _yaml(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list | tuple):
+        return "[" + ",".join(_yaml(x) for x in v) + "]"
+    return str(v)
