@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -47,7 +48,7 @@ class LoadedRun:
     def rollout(self, steps: int | None = None, seed: int | None = None) -> TensorDictBase:
         """One full episode in every world (reseeded with ``seed``, default the run's eval seed)."""
         self.env.set_seed(self.seed if seed is None else seed)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return self.env.rollout(steps or self.env.cfg.max_steps, self.policy, break_when_any_done=False)
 
 
