@@ -1,0 +1,506 @@
+"""The paper's claims (§6.2) checked against a benchmark folder, and the generated ``results.md``.
+
+    data = load_benchmark("runs/benchmark-quick")
+    for claim in evaluate_claims(data):
+        print(claim.id, claim.verdict)
+    write_results_md(data, "runs/benchmark-quick/results.md", command="python recipes/benchmark.py ...")
+
+Each claim is checked per (scenario, comparison) pair with the probability of improvement P(X
+better than Y) and its 95 % stratified-bootstrap interval (:mod:`sdamarl.benchmark.stats`):
+
+- **supported**: the interval lies above 0.5; **refuted**: below 0.5; **inconclusive**: it holds
+  0.5; **no data**: fewer than :data:`MIN_SEEDS` finished seeds on either side.
+
+A claim's overall verdict (:func:`overall_verdict`) reads it as the universal statement the paper
+makes: refuted if any pair is refuted, supported if every pair is supported, no data if no pair
+has data, inconclusive otherwise. C5's "similar" part and its shape tests have their own pair rules
+(``docs/statistics.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sdamarl.benchmark.records import BenchmarkData, CellRecord
+from sdamarl.benchmark.stats import HIGHER_IS_BETTER, frames_to_threshold, probability_of_improvement
+from sdamarl.benchmark.tables import TABLE_METRICS, format_value, robustness_table, study_table, to_markdown
+
+__all__ = [
+    "C4_EXPERT_FRACTION",
+    "MIN_SEEDS",
+    "OVERALL_RULE",
+    "Claim",
+    "evaluate_claims",
+    "overall_verdict",
+    "pair_verdict",
+    "wall_per_frame",
+    "write_results_md",
+]
+
+VERDICTS = ("supported", "refuted", "inconclusive", "no data")
+#: fewest finished seeds on each side of a comparison
+MIN_SEEDS = 3
+#: C4's accuracy threshold: this fraction of the scripted expert's accuracy on the scenario
+C4_EXPERT_FRACTION = 0.5
+OVERALL_RULE = (
+    "refuted if any pair is refuted; supported if every pair is supported; no data if no pair has "
+    f"{MIN_SEEDS}+ finished seeds on both sides; inconclusive otherwise"
+)
+
+
+@dataclass
+class Claim:
+    """One claim of the paper with its evidence rows (one per scenario × comparison) and verdict."""
+
+    id: str
+    statement: str
+    verdict: str
+    rule: str = OVERALL_RULE
+    evidence: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def counts(self) -> dict[str, int]:
+        """How many evidence rows have each verdict."""
+        return {v: sum(r["verdict"] == v for r in self.evidence) for v in VERDICTS}
+
+
+def pair_verdict(low: float, high: float, n_x: int, n_y: int) -> str:
+    """The verdict of one comparison from the interval of P(X better than Y).
+
+    >>> pair_verdict(0.6, 0.9, 3, 3), pair_verdict(0.1, 0.4, 3, 3), pair_verdict(0.3, 0.8, 3, 3)
+    ('supported', 'refuted', 'inconclusive')
+    >>> pair_verdict(1.0, 1.0, 1, 3)
+    'no data'
+    """
+    if min(n_x, n_y) < MIN_SEEDS:
+        return "no data"
+    if low > 0.5:
+        return "supported"
+    if high < 0.5:
+        return "refuted"
+    return "inconclusive"
+
+
+def overall_verdict(verdicts: Sequence[str]) -> str:
+    """:data:`OVERALL_RULE` over the pair verdicts.
+
+    >>> overall_verdict(["supported", "supported"]), overall_verdict(["supported", "no data"])
+    ('supported', 'inconclusive')
+    >>> overall_verdict(["supported", "refuted", "inconclusive"]), overall_verdict(["no data"])
+    ('refuted', 'no data')
+    """
+    bad = [v for v in verdicts if v not in VERDICTS]
+    if bad:
+        raise ValueError(f"unknown verdict(s) {bad}; allowed: {VERDICTS}")
+    if not verdicts or all(v == "no data" for v in verdicts):
+        return "no data"
+    if "refuted" in verdicts:
+        return "refuted"
+    if all(v == "supported" for v in verdicts):
+        return "supported"
+    return "inconclusive"
+
+
+# ------------------------------------------------------------------------------------- comparisons
+
+
+def _summary(values: Sequence[float], metric: str | None) -> str:
+    """ "mean" of scores (a metric) or "median" of frames / seconds (metric None), for the tables."""
+    if not values:
+        return "—"
+    if metric is None:
+        v = statistics.median(values)
+        text = "∞" if math.isinf(v) else f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
+        censored = sum(math.isinf(x) for x in values)
+        return f"{text} ({censored} never)" if censored else text
+    unit = " %" if metric in ("tracking_accuracy", "capture_rate") else ""
+    return format_value(statistics.fmean(values), metric) + unit
+
+
+def _compare(
+    scenario: str,
+    comparison: str,
+    xs: Sequence[float],
+    ys: Sequence[float],
+    higher_is_better: bool,
+    metric: str | None,
+    reps: int,
+    seed: int,
+    part: str | None = None,
+) -> dict[str, Any]:
+    """One evidence row: P(X better than Y) with its CI and the pair verdict."""
+    row: dict[str, Any] = dict(
+        part=part, scenario=scenario, comparison=comparison, n_x=len(xs), n_y=len(ys),
+        values=f"{_summary(xs, metric)} vs {_summary(ys, metric)}", poi=None, low=None, high=None, detail="",
+    )  # fmt: skip
+    if xs and ys:
+        row["poi"], row["low"], row["high"] = probability_of_improvement(xs, ys, higher_is_better, reps, seed)
+    row["verdict"] = pair_verdict(row["low"], row["high"], len(xs), len(ys)) if xs and ys else "no data"
+    return row
+
+
+def _finite_scores(data: BenchmarkData, group: str, scenario: str, metric: str) -> list[float]:
+    return [v for v in data.scores(group, scenario, metric) if not math.isnan(v)]
+
+
+def _configured(data: BenchmarkData, groups: Sequence[str], scenario: str) -> bool:
+    return all(data.cells(g, scenario, done_only=False) for g in groups)
+
+
+def _missing_study(claim_id: str, statement: str, study: str) -> Claim:
+    return Claim(claim_id, statement, "no data", notes=[f"The benchmark has no `{study}` study."])
+
+
+def _beats_baselines(
+    data: BenchmarkData, claim_id: str, statement: str, metric: str, reps: int, seed: int
+) -> Claim:
+    """C1–C3: the main study's first group against each other group, per scenario, on ``metric``."""
+    if "main" not in data.studies:
+        return _missing_study(claim_id, statement, "main")
+    first, *baselines = data.studies["main"]
+    rows = []
+    for sc in data.study_scenarios("main"):
+        for b in baselines:
+            if _configured(data, (first, b), sc):
+                xs, ys = _finite_scores(data, first, sc, metric), _finite_scores(data, b, sc, metric)
+                rows.append(_compare(sc, data.label(b), xs, ys, HIGHER_IS_BETTER[metric], metric, reps, seed))
+    better = "higher" if HIGHER_IS_BETTER[metric] else "lower"
+    notes = [f"Metric `{metric}` ({better} is better); P = P({data.label(first)} better than the baseline)."]
+    return Claim(
+        claim_id, statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes
+    )
+
+
+# ------------------------------------------------------------------------------------ convergence
+
+
+def c4_threshold(data: BenchmarkData, scenario: str) -> float | None:
+    """C4's accuracy threshold on ``scenario``: :data:`C4_EXPERT_FRACTION` × the expert's accuracy."""
+    expert = data.references.get(scenario, {}).get("expert") or {}
+    acc = expert.get("tracking_accuracy")
+    return None if acc is None or math.isnan(float(acc)) else C4_EXPERT_FRACTION * float(acc)
+
+
+def _frames(cells: Sequence[CellRecord], threshold: float) -> list[float]:
+    """Frames to ``threshold`` accuracy of each finished cell with a curve (inf: never, censored)."""
+    return [frames_to_threshold(c.curve, "tracking_accuracy", threshold) for c in cells if c.curve]
+
+
+def _converges_faster(data: BenchmarkData, statement: str, reps: int, seed: int) -> Claim:
+    if "main" not in data.studies:
+        return _missing_study("C4", statement, "main")
+    first, *baselines = data.studies["main"]
+    rows, notes = [], []
+    for sc in data.study_scenarios("main"):
+        thr = c4_threshold(data, sc)
+        if thr is None:
+            notes.append(f"{sc}: no scripted-expert accuracy in `reference/`: no threshold, no data.")
+        for b in baselines:
+            if not _configured(data, (first, b), sc):
+                continue
+            if thr is None:
+                rows.append(_compare(sc, data.label(b), [], [], False, None, reps, seed))
+                continue
+            xs, ys = _frames(data.cells(first, sc), thr), _frames(data.cells(b, sc), thr)
+            row = _compare(sc, data.label(b), xs, ys, False, None, reps, seed)
+            row["detail"] = f"threshold {100 * thr:.1f} %"
+            rows.append(row)
+    notes.insert(
+        0,
+        f"Frames to the first evaluation with tracking accuracy ≥ {C4_EXPERT_FRACTION:g} × the scripted "
+        "expert's accuracy on the scenario (median over seeds shown); a seed that never reaches it is "
+        "censored (∞) and ranks after every seed that does. P = P(SDA-MARL needs fewer frames).",
+    )
+    return Claim("C4", statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes)
+
+
+def wall_per_frame(cell: CellRecord, total_frames: int | None = None) -> float | None:
+    """Training wall seconds per frame of a cell: ``wall_s / frames`` at its last evaluation with a
+    ``wall_s``, else the cell's process time ``cell.wall_s`` over its last frames (or
+    ``total_frames``); None when neither is known (``figures.ms_per_frame`` in seconds)."""
+    timed = [e for e in cell.curve or () if e.get("wall_s") is not None and e.get("frames", 0) > 0]
+    if timed:
+        return float(timed[-1]["wall_s"]) / float(timed[-1]["frames"])
+    frames = float(cell.curve[-1]["frames"]) if cell.curve else total_frames
+    if cell.wall_s is None or not frames:
+        return None
+    return cell.wall_s / float(frames)
+
+
+def _direction(xs: Sequence[float], ys: Sequence[float], reps: int, seed: int) -> tuple[int | None, tuple]:
+    """+1 if Y (the next T) is significantly faster (lower), -1 slower, 0 neither, None no data."""
+    if min(len(xs), len(ys)) < MIN_SEEDS:
+        return None, (None, None, None)
+    p, lo, hi = probability_of_improvement(ys, xs, higher_is_better=False, reps=reps, seed=seed)
+    return (1 if lo > 0.5 else -1 if hi < 0.5 else 0), (p, lo, hi)
+
+
+def shape_verdict(directions: Mapping[tuple[int, int], int | None], k: int) -> str:
+    """Non-monotonicity of a quantity over ``k`` ordered settings from the pairwise ``directions``
+    ``{(i, j): +1 | -1 | 0 | None}`` (i < j: +1 = j significantly better than i).
+
+    Supported if some a < b < c change direction significantly (``d(a,b) = -d(b,c) ≠ 0``); refuted
+    (monotone) if every consecutive step is significant and in the same direction; no data if fewer
+    than 3 settings take part in any comparison with data; inconclusive otherwise.
+
+    >>> shape_verdict({(0, 1): 1, (1, 2): -1, (0, 2): 0}, 3), shape_verdict({(0, 1): 1, (1, 2): 1}, 3)
+    ('supported', 'refuted')
+    """
+    with_data = {i for pair, d in directions.items() if d is not None for i in pair}
+    if len(with_data) < 3:
+        return "no data"
+    for a in range(k):
+        for b in range(a + 1, k):
+            for c in range(b + 1, k):
+                d1, d2 = directions.get((a, b)), directions.get((b, c))
+                if d1 and d2 and d1 == -d2:
+                    return "supported"
+    steps = [directions.get((i, i + 1)) for i in range(k - 1)]
+    if all(steps) and len(set(steps)) == 1:
+        return "refuted"
+    return "inconclusive"
+
+
+def _shape_row(
+    scenario: str, part: str, names: Sequence[str], values: Sequence[list[float]], reps: int, seed: int
+) -> dict[str, Any]:
+    """One evidence row: is ``values`` (lower is faster) non-monotonic over the ordered settings?"""
+    k = len(values)
+    directions, steps = {}, []
+    for i in range(k):
+        for j in range(i + 1, k):
+            d, (p, lo, hi) = _direction(values[i], values[j], reps, seed)
+            directions[(i, j)] = d
+            if j == i + 1:
+                sym = {1: "faster", -1: "slower", 0: "similar", None: "no data"}[d]
+                ci = "" if p is None else f" (P {p:.2f} [{lo:.2f}, {hi:.2f}])"
+                steps.append(f"{names[i]}→{names[j]}: {sym}{ci}")
+    n = " / ".join(str(len(v)) for v in values)
+    medians = ", ".join(_summary(v, None) for v in values)
+    return dict(
+        part=part, scenario=scenario, comparison=" → ".join(names), n=n, values=medians, poi=None,
+        low=None, high=None, verdict=shape_verdict(directions, k), detail="; ".join(steps),
+    )  # fmt: skip
+
+
+def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) -> Claim:
+    if "diffusion_steps" not in data.studies:
+        return _missing_study("C5", statement, "diffusion_steps")
+    groups = data.studies["diffusion_steps"]
+    if all("diffusion_steps" in data.groups[g].params for g in groups):  # else: the study's order
+        groups = sorted(groups, key=lambda g: data.groups[g].params["diffusion_steps"])
+    names = [
+        f"T={data.groups[g].params['diffusion_steps']}"
+        if "diffusion_steps" in data.groups[g].params
+        else data.label(g)
+        for g in groups
+    ]
+    similar, speed, wall = [], [], []
+    for sc in data.study_scenarios("diffusion_steps"):
+        present = [i for i, g in enumerate(groups) if data.cells(g, sc, done_only=False)]
+        if len(present) < 2:
+            continue
+        for a in present:
+            for b in present:
+                if a < b:
+                    xs = _finite_scores(data, groups[a], sc, "episode_reward")
+                    ys = _finite_scores(data, groups[b], sc, "episode_reward")
+                    row = _compare(
+                        sc, f"{names[a]} vs {names[b]}", xs, ys, True, "episode_reward", reps, seed, "a"
+                    )
+                    if row["verdict"] in ("supported", "refuted", "inconclusive"):  # similar = CI holds 0.5
+                        row["verdict"] = "supported" if row["low"] <= 0.5 <= row["high"] else "refuted"
+                    similar.append(row)
+        sub, subnames = [groups[i] for i in present], [names[i] for i in present]
+        thr = c4_threshold(data, sc)
+        frames = [_frames(data.cells(g, sc), thr) if thr is not None else [] for g in sub]
+        speed.append(_shape_row(sc, "b", subnames, frames, reps, seed))
+        walls = [
+            [w for c in data.cells(g, sc) if (w := wall_per_frame(c, data.total_frames)) is not None]
+            for g in sub
+        ]
+        wall.append(_shape_row(sc, "c", subnames, walls, reps, seed))
+    parts = [overall_verdict([r["verdict"] for r in rows]) for rows in (similar, speed)]
+    notes = [
+        "a: final `episode_reward` of every pair of T; a pair is *supported* (similar) when the CI of "
+        "P(improvement) holds 0.5, *refuted* when it excludes 0.5 (no detected difference is not proof "
+        f"of equality). Part verdict: {overall_verdict([r['verdict'] for r in similar])}.",
+        f"b: frames to {C4_EXPERT_FRACTION:g} × the expert's accuracy (as C4) over T; *supported* when the "
+        "speed changes direction significantly (a < b < c with b faster than a and c slower than b, or "
+        "the reverse), *refuted* when every step is significant in one direction (monotonic). Part "
+        f"verdict: {overall_verdict([r['verdict'] for r in speed])}.",
+        "c (context, not in the overall verdict): training wall seconds per frame over T, same rule. "
+        f"Part verdict: {overall_verdict([r['verdict'] for r in wall])}; cells that ran side by side "
+        "on one machine share its cores, so wall times are noisy.",
+        "Overall: the rule over the verdicts of parts a and b. Pairwise tests are not corrected for "
+        "multiple comparisons.",
+    ]
+    return Claim("C5", statement, overall_verdict(parts), evidence=similar + speed + wall, notes=notes)
+
+
+def _ablation(data: BenchmarkData, statement: str, reps: int, seed: int) -> Claim:
+    if "ablation" not in data.studies:
+        return _missing_study("C6", statement, "ablation")
+    full, *variants = data.studies["ablation"]
+    rows, notes = [], []
+    for v in variants:
+        vrows = []
+        for sc in data.study_scenarios("ablation"):
+            if _configured(data, (full, v), sc):
+                xs = _finite_scores(data, full, sc, "episode_reward")
+                ys = _finite_scores(data, v, sc, "episode_reward")
+                vrows.append(_compare(sc, data.label(v), xs, ys, True, "episode_reward", reps, seed))
+        rows += vrows
+        notes.append(f"{data.label(v)}: {overall_verdict([r['verdict'] for r in vrows])}.")
+    notes.insert(0, f"Final `episode_reward`; P = P({data.label(full)} better than the ablated variant).")
+    return Claim("C6", statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes)
+
+
+#: the figures (names of ``figures.make_all_figures``) linked from each claim's section
+CLAIM_FIGURES = {"C4": ("convergence",), "C5": ("diffusion_steps",), "C6": ("ablation",)}
+
+STATEMENTS = {
+    "C1": "SDA-MARL's tracking accuracy is higher than every baseline's in every scenario (Table 2).",
+    "C2": "SDA-MARL has the lowest mean velocity difference in every scenario (Table 3).",
+    "C3": "SDA-MARL has the shortest path length in every scenario (Table 5).",
+    "C4": "SDA-MARL converges faster than the seven baselines (Fig. 6).",
+    "C5": "T = 5…50 diffusion steps give similar convergence trends, and the convergence speed is "
+    "non-monotonic in T (Fig. 4).",
+    "C6": "Removing the diffusion model, the supervision or the behaviour-cloning loss lowers the "
+    "average return (Fig. 5).",
+}
+
+
+def evaluate_claims(data: BenchmarkData, reps: int = 2000, seed: int = 0) -> list[Claim]:
+    """C1–C6 of the paper's §6.2 on ``data`` (see the module docstring for the verdict rules)."""
+    return [
+        _beats_baselines(data, "C1", STATEMENTS["C1"], "tracking_accuracy", reps, seed),
+        _beats_baselines(data, "C2", STATEMENTS["C2"], "velocity_difference_tracking_mean", reps, seed),
+        _beats_baselines(data, "C3", STATEMENTS["C3"], "team_path_length_radii", reps, seed),
+        _converges_faster(data, STATEMENTS["C4"], reps, seed),
+        _diffusion_steps(data, STATEMENTS["C5"], reps, seed),
+        _ablation(data, STATEMENTS["C6"], reps, seed),
+    ]
+
+
+# ------------------------------------------------------------------------------------- results.md
+
+HOW_TO_READ = (
+    "Each seed's score is the mean of its run's last three evaluations. **mean ± SD (n)**: over the n "
+    "finished seeds (sample SD). **IQM**: the interquartile mean, the mean of the middle 50 % of seed "
+    "scores (25 % trimmed mean), robust to one outlying seed yet less noisy than the median. **[95 % "
+    "CI]**: a percentile interval from the stratified bootstrap: seeds are resampled with replacement "
+    "within each scenario (replicates: see above). **P(X better)**: the probability of improvement, the "
+    "chance that a random seed of X scores better than a random seed of the other algorithm on the same "
+    "scenario (ties count ½), with its bootstrap CI; 0.5 means no difference. A verdict is *supported* "
+    "when that CI lies above 0.5, *refuted* below 0.5, *inconclusive* when it holds 0.5, *no data* "
+    f"below {MIN_SEEDS} finished seeds on a side. With few seeds the intervals are wide: an inconclusive "
+    "verdict says the benchmark cannot tell, not that the algorithms are equal; and when every seed of X "
+    "beats every seed of Y the interval is [1.00, 1.00], which happens by chance with probability "
+    "1/C(n_x + n_y, n_x) (1/6 for 2 vs 2 seeds, 1/252 for 5 vs 5): a *supported* from 2–3 seeds a side is "
+    "weak. Pairs are not corrected for multiple comparisons. Methods after Agarwal et "
+    "al. (2021), *Deep Reinforcement Learning at the Edge of the Statistical Precipice* (NeurIPS), "
+    "computed with their `rliable` library; the tables' layout follows the paper's Tables 2–5."
+)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None or math.isnan(x) else f"{x:.2f}"
+
+
+def _evidence_table(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return ["_No comparison: the groups are not configured in this benchmark._"]
+    with_part = any(r.get("part") for r in rows)
+    with_detail = any(r.get("detail") for r in rows)
+    head = ["part"] * with_part + ["scenario", "comparison", "n", "values", "P(better) [95 % CI]", "verdict"]
+    head += ["detail"] * with_detail
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        n = r.get("n") or f"{r['n_x']} / {r['n_y']}"
+        p = "—" if r["poi"] is None else _pct(r["poi"])
+        if r["poi"] is not None and r["low"] is not None and not math.isnan(r["low"]):
+            p += f" [{_pct(r['low'])}, {_pct(r['high'])}]"
+        cells = [r.get("part") or ""] * with_part + [r["scenario"], r["comparison"], n, r["values"], p]
+        cells += [f"**{r['verdict']}**"] + [r.get("detail", "")] * with_detail
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _display_path(path: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def write_results_md(
+    data: BenchmarkData,
+    path: str | Path,
+    figures: Mapping[str, str] | None = None,
+    command: str = "",
+    reps: int = 2000,
+    seed: int = 0,
+) -> Path:
+    """Write ``results.md``: provenance, the claims' verdicts and evidence, figures, the main study's
+    tables, the sweep and ablation tables, the robustness table and how to read them.
+
+    ``figures`` maps a name to a path (relative to ``path``'s folder, as the link is written); a
+    claim's own figure (:data:`CLAIM_FIGURES`, or a name that is its id, "C4") is also linked
+    from its section."""
+    path = Path(path)
+    figures = dict(figures or {})
+    claims = evaluate_claims(data, reps, seed)
+    status = ["done" if r.done else r.status for r in data.records]
+    lines = [
+        "# Benchmark results: the paper's claims (§6.2)",
+        "",
+        f"_Generated by `{command or 'sdamarl.benchmark.claims.write_results_md'}` from the benchmark "
+        f"folder `{_display_path(data.root)}`: regenerate it rather than edit it._",
+        "",
+        f"- Frame budget: {data.total_frames:,} frames per cell; seeds: {', '.join(map(str, data.seeds))}; "
+        f"scenarios: {', '.join(data.scenarios)}"
+        + "".join(f"; `{st}`: {', '.join(data.study_scenarios(st))}" for st in data.studies if st != "main")
+        + ".",
+        f"- Cells: {status.count('done')} finished, {status.count('pending')} pending, "
+        f"{status.count('failed')} failed (of {len(status)}); reference rows for "
+        f"{', '.join(sorted(data.references)) or 'no scenario'}.",
+        f"- Bootstrap: {reps} replicates, seed {seed}, 95 % intervals.",
+        "",
+        "## Summary",
+        "",
+        "| claim | the paper says | verdict | pairs supported / refuted / inconclusive / no data |",
+        "| --- | --- | --- | --- |",
+    ]
+    for c in claims:
+        k = c.counts()
+        lines.append(
+            f"| {c.id} | {c.statement} | **{c.verdict}** | {' / '.join(str(k[v]) for v in VERDICTS)} |"
+        )
+    lines += ["", f"Overall rule for every claim: {OVERALL_RULE} (C5: see its section).", ""]
+    lines += ["## How to read", "", HOW_TO_READ, ""]
+    for c in claims:
+        lines += [f"## {c.id}: {c.verdict}", "", f"_{c.statement}_", "", f"Rule: {c.rule}.", ""]
+        lines += [*_evidence_table(c.evidence), ""]
+        lines += [f"- {n}" for n in c.notes] + [""]
+        linked = [n for n in (c.id, *CLAIM_FIGURES.get(c.id, ())) if n in figures]
+        lines += [f"Figure: [{n}]({figures[n]})" for n in linked] + [""] * bool(linked)
+    if figures:
+        lines += ["## Figures", ""]
+        lines += [f"![{name}]({p})\n\n_{name}_\n" for name, p in figures.items()]
+    if "main" in data.studies:
+        lines += ["## Main study (Tables 2–5)", ""]
+        lines += [to_markdown(study_table(data, "main", TABLE_METRICS, reps=reps, seed=seed)), ""]
+    for study in ("diffusion_steps", "ablation"):
+        if study in data.studies:
+            rows = study_table(data, study, ("episode_reward", "tracking_accuracy"), reps=reps, seed=seed)
+            lines += [f"## Study `{study}`", "", to_markdown(rows), ""]
+    lines += ["## Robustness", "", robustness_table(data)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    return path

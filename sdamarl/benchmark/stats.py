@@ -1,0 +1,224 @@
+"""Aggregate scores and their uncertainty: thin, tested wrappers over rliable (Agarwal et al. 2021).
+
+    >>> iqm([1, 2, 3, 4, 5, 6, 7, 8])  # 25 % trimmed mean: mean of 3, 4, 5, 6
+    4.5
+    >>> probability_of_improvement([1, 2, 3], [0, 2, 4], reps=200)[0]  # ties count 1/2
+    0.5
+
+Scores come as ``[runs, tasks]`` arrays (tasks = scenarios, runs = seeds); a 1-D array is one task.
+Intervals are rliable's stratified percentile bootstrap: runs are resampled with replacement within
+each task (``rly.get_interval_estimates``). rliable needs a rectangular array, so every task must
+have the same number of runs: the tables and claims call these per scenario (one task), where
+unequal seed counts across scenarios do not matter; a NaN in the array is refused.
+
+With one run a bootstrap has nothing to resample: the point is returned with a NaN interval (a
+zero-width interval would claim certainty it does not have).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+
+import numpy as np
+from rliable import library as rly
+from rliable import metrics
+
+__all__ = [
+    "HIGHER_IS_BETTER",
+    "bootstrap_ci",
+    "frames_to_threshold",
+    "iqm",
+    "mean_sd",
+    "probability_of_improvement",
+]
+
+#: metric key (``sdamarl.evaluation.METRIC_KEYS``) -> whether a higher value is better
+HIGHER_IS_BETTER: dict[str, bool] = {
+    "tracking_accuracy": True,
+    "mean_distance": False,
+    "final_distance": False,
+    "velocity_difference_mean": False,
+    "velocity_difference_std": False,
+    "path_length": False,
+    "relative_path_length": False,  # 1 = a straight intercept
+    "capture_rate": True,
+    "episode_reward": True,
+    "obstacle_violation_rate": False,
+    "velocity_difference_tracking_mean": False,
+    "velocity_difference_tracking_std": False,
+    "team_path_length": False,
+    "path_length_radii": False,
+    "team_path_length_radii": False,
+}
+
+_STATISTICS = {"iqm": metrics.aggregate_iqm, "mean": metrics.aggregate_mean}
+
+
+def _iqm_fast(x: np.ndarray) -> float:
+    """rliable's ``aggregate_iqm`` (``scipy.stats.trim_mean(x, 0.25, axis=None)``) without SciPy's
+    per-call argument checks, which cost ~0.5 ms per bootstrap replicate."""
+    a = np.sort(x, axis=None)
+    cut = int(0.25 * a.size)
+    return float(a[cut : a.size - cut].mean())
+
+
+_FAST = {"iqm": _iqm_fast, "mean": metrics.aggregate_mean}  # the bootstrap's copies of _STATISTICS
+
+
+def _runs_by_task(scores: Sequence[float] | np.ndarray, name: str = "scores") -> np.ndarray:
+    """``scores`` as a float ``[runs, tasks]`` array (1-D -> one task); NaN and empty refused."""
+    a = np.asarray(scores, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] == 0 or a.shape[1] == 0:
+        raise ValueError(f"{name} must be a non-empty [runs] or [runs, tasks] array, got shape {a.shape}")
+    if np.isnan(a).any():
+        raise ValueError(
+            f"{name} holds NaN (shape {a.shape}): rliable needs a rectangular [runs, tasks] array of "
+            "numbers; drop the NaN runs and compute per task (scenario) instead"
+        )
+    return a
+
+
+@contextmanager
+def _seeded(seed: int) -> Iterator[None]:
+    """rliable draws its bootstrap indices from NumPy's global generator (not from its
+    ``random_state`` argument, which arch 7 also deprecates): seed that, then restore it."""
+    state = np.random.get_state()  # noqa: NPY002 (rliable uses the global generator)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def iqm(scores: Sequence[float] | np.ndarray) -> float:
+    """Interquartile mean over all runs and tasks: rliable's ``aggregate_iqm``, i.e.
+    ``scipy.stats.trim_mean(scores, 0.25)`` (cuts ``int(0.25 n)`` values at each end).
+
+    >>> iqm([1, 2, 3, 4, 100])  # cuts 1 and 100
+    3.0
+    """
+    return float(metrics.aggregate_iqm(_runs_by_task(scores)))
+
+
+def mean_sd(values: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """Mean and sample SD (``ddof=1``); SD NaN for one value, both NaN for none.
+
+    >>> mean_sd([1.0, 2.0, 3.0])
+    (2.0, 1.0)
+    """
+    a = np.asarray(values, dtype=float).reshape(-1)
+    if a.size == 0:
+        return math.nan, math.nan
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else math.nan
+
+
+def bootstrap_ci(
+    scores_by_task: Sequence[float] | np.ndarray,
+    statistic: str = "iqm",
+    reps: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> tuple[float, float, float]:
+    """``(point, low, high)`` of ``statistic`` ("iqm" or "mean" of per-task means) with rliable's
+    stratified bootstrap percentile interval over runs (within each task).
+
+    One run: ``(point, nan, nan)``.
+
+    >>> point, low, high = bootstrap_ci([[0.1], [0.2], [0.3], [0.4]], "mean", reps=200)
+    >>> round(point, 2), low <= point <= high
+    (0.25, True)
+    """
+    if statistic not in _STATISTICS:
+        raise ValueError(f"unknown statistic {statistic!r}; allowed: {sorted(_STATISTICS)}")
+    _check_bootstrap(reps, confidence)
+    a = _runs_by_task(scores_by_task, "scores_by_task")
+    point = float(_STATISTICS[statistic](a))
+    if a.shape[0] < 2:
+        return point, math.nan, math.nan
+    fast = _FAST[statistic]
+    with _seeded(seed):
+        _, ci = rly.get_interval_estimates(
+            {"x": a}, lambda x: np.array([fast(x)]), reps=reps, confidence_interval_size=confidence
+        )
+    low, high = np.asarray(ci["x"], dtype=float).reshape(-1)
+    return point, float(low), float(high)
+
+
+def _p_greater(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """rliable's ``probability_of_improvement`` (Mann-Whitney U / (n m), ties 1/2, mean over tasks)
+    as array comparisons: the same number, without a SciPy call per bootstrap replicate."""
+    gt = (x[:, None, :] > y[None, :, :]).mean(axis=(0, 1))
+    eq = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
+    return np.array([float(np.mean(gt + 0.5 * eq))])
+
+
+def probability_of_improvement(
+    x: Sequence[float] | np.ndarray,
+    y: Sequence[float] | np.ndarray,
+    higher_is_better: bool = True,
+    reps: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> tuple[float, float, float]:
+    """``(point, low, high)`` of P(X better than Y): the chance that a random run of X beats a
+    random run of Y on the same task (ties 1/2), averaged over tasks, with rliable's stratified
+    bootstrap (X and Y resampled independently). Lower-is-better scores are negated first.
+
+    Scores may be ``inf`` (a censored "never reached", ranked after every finite value).
+    Fewer than two runs on either side: ``(point, nan, nan)``.
+
+    >>> probability_of_improvement([3, 4, 5], [0, 1, 2], reps=200)
+    (1.0, 1.0, 1.0)
+    >>> probability_of_improvement([3, 4, 5], [0, 1, 2], higher_is_better=False, reps=200)[0]
+    0.0
+    """
+    _check_bootstrap(reps, confidence)
+    a, b = _runs_by_task(x, "x"), _runs_by_task(y, "y")
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"x and y must have the same tasks, got shapes {a.shape} and {b.shape}")
+    if not higher_is_better:
+        a, b = -a, -b
+    point = float(metrics.probability_of_improvement(a, b))
+    if min(a.shape[0], b.shape[0]) < 2:
+        return point, math.nan, math.nan
+    with _seeded(seed):
+        _, ci = rly.get_interval_estimates(
+            {"xy": [a, b]}, _p_greater, reps=reps, confidence_interval_size=confidence
+        )
+    low, high = np.asarray(ci["xy"], dtype=float).reshape(-1)
+    return point, float(low), float(high)
+
+
+def frames_to_threshold(
+    curve: Sequence[Mapping[str, float]] | None,
+    metric: str,
+    threshold: float,
+    higher_is_better: bool = True,
+) -> float:
+    """Frames of the first evaluation of ``curve`` whose ``metric`` reaches ``threshold`` (``>=``,
+    or ``<=`` when lower is better); ``math.inf`` if none does (censored at the run's budget).
+
+    >>> curve = [{"frames": 1000, "acc": 0.1}, {"frames": 2000, "acc": 0.4}, {"frames": 3000, "acc": 0.6}]
+    >>> frames_to_threshold(curve, "acc", 0.35), frames_to_threshold(curve, "acc", 0.9)
+    (2000.0, inf)
+    """
+    for point in curve or ():
+        if metric not in point or "frames" not in point:
+            raise ValueError(f"curve entry lacks {metric!r} or 'frames'; it has {sorted(point)}")
+        value = float(point[metric])
+        if math.isnan(value):
+            continue
+        if (value >= threshold) if higher_is_better else (value <= threshold):
+            return float(point["frames"])
+    return math.inf
+
+
+def _check_bootstrap(reps: int, confidence: float) -> None:
+    if int(reps) < 1:
+        raise ValueError(f"reps must be a positive number of bootstrap replicates, got {reps}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
