@@ -40,6 +40,8 @@ HERE = Path(__file__).resolve().parent
 ACTIONS = ("all", "run", "report", "status")
 #: keys that fix what a cell is: a rerun into an existing benchmark folder may not change them
 FROZEN = ("total_frames", "evaluations", "checkpoints", "overrides", "algorithm_overrides")
+#: the columns of the other studies' tables (the T sweep and the ablation plot the return, Figs. 4-5)
+STUDY_METRICS = ("episode_reward", "tracking_accuracy")
 OPEN = ("groups", "studies", "study_scenarios", "algorithm_overrides", "robustness", "phases")
 
 
@@ -104,18 +106,21 @@ def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
     data = load_benchmark(root)
     out = root / "results"
     out.mkdir(exist_ok=True)
-    for study in data.studies:
-        rows = tables.study_table(data, study)
+    for study in data.studies:  # the paper's tables for the main study; return and accuracy else
+        metrics = tables.TABLE_METRICS if study == "main" else STUDY_METRICS
+        rows = tables.study_table(data, study, metrics=metrics)
         (out / f"tables_{study}.md").write_text(tables.to_markdown(rows))
         tables.to_csv(rows, out / f"tables_{study}.csv")
     tables.to_marl_eval_json(data, out / "marl_eval.json")
-    phases = None
+    phases, note = None, ""
     ph = cfg.get("phases")
     if ph:
         cells = data.cells(ph.group, ph.scenario) if ph.group in data.groups else []
-        if cells:
-            phases = load_run(cells[0].folder, episodes=4).rollout()
-    made = figures.make_all_figures(data, out / "figures", phases_rollout=phases)
+        if cells:  # one evaluation episode of the first finished seed
+            run = load_run(cells[0].folder, episodes=4)
+            phases = run.rollout()
+            note = f"{data.label(ph.group)}, seed {cells[0].seed}, {run.frames:,} frames"
+    made = figures.make_all_figures(data, out / "figures", phases_rollout=phases, phases_note=note)
     command = "python recipes/benchmark.py " + " ".join(argv)
     local = {k: f"figures/{Path(v).name}" for k, v in made.items()}
     claims.write_results_md(data, out / "results.md", figures=local, command=command)

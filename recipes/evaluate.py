@@ -15,39 +15,27 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import PursuitExpert
 from sdamarl.evaluation import format_table
-from sdamarl.runs import load_run
+from sdamarl.runs import load_run, parse_tool_args
 from sdamarl.trainer import evaluate
 
-KEYS = ("run", "seed", "episodes", "baselines", "device", "threads", "out")
+DEFAULTS = {
+    "run": None,
+    "seed": None,
+    "episodes": None,
+    "baselines": True,
+    "device": None,
+    "threads": None,
+    "out": None,
+}
 
 
-def parse(argv: list[str]):
-    args = {
-        "run": None,
-        "seed": None,
-        "episodes": None,
-        "baselines": True,
-        "device": None,
-        "threads": None,
-        "out": None,
-    }
-    env_over = []
-    for arg in argv:
-        if "=" not in arg:
-            raise ValueError(f"bad argument {arg!r}: overrides look like key=value (e.g. run=runs/...)")
-        key, value = arg.split("=", 1)
-        if key.startswith("env."):
-            env_over.append(arg)
-        elif key in KEYS:
-            args[key] = OmegaConf.from_dotlist([arg])[key] if key != "run" else value
-        else:
-            raise ValueError(f"unknown key {key!r}; allowed: {list(KEYS)} or env.<world keyword>")
+def parse(argv: list[str]) -> tuple[dict, dict]:
+    args, env_over = parse_tool_args(argv, DEFAULTS)
     if not args["run"]:
         raise ValueError("missing run=<run folder> (a folder written by recipes/sdamarl.py)")
     return args, env_over
@@ -57,8 +45,7 @@ def main(argv: list[str]) -> dict:
     args, env_over = parse(argv)
     if args["threads"]:
         torch.set_num_threads(int(args["threads"]))
-    overrides = OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
-    run = load_run(args["run"], args["episodes"], args["seed"], overrides, args["device"])
+    run = load_run(args["run"], args["episodes"], args["seed"], env_over, args["device"])
     policies = {f"{run.algorithm}@{run.frames}": run.policy}
     if args["baselines"]:
         policies.update(expert=PursuitExpert(run.env), random=None)

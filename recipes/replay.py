@@ -16,45 +16,26 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import AUVTrackingEnv, PursuitExpert
 from sdamarl.evaluation import TRACKING_THRESHOLD
 from sdamarl.replay_html import replay_html
-from sdamarl.runs import load_run
+from sdamarl.runs import load_run, parse_tool_args
 
-KEYS = (
-    "run",
-    "policy",
-    "scenario",
-    "world",
-    "episodes",
-    "seed",
-    "out",
-    "max_frames",
-    "title",
-    "device",
-    "threads",
-)
+DEFAULTS = {
+    **dict.fromkeys(("run", "policy", "scenario", "seed", "out", "device", "threads")),
+    "world": 0,
+    "episodes": 4,
+    "max_frames": 200,
+    "title": "",
+}
 POLICIES = ("expert", "random")
 
 
-def parse(argv: list[str]) -> tuple[dict, list[str]]:
-    args = dict.fromkeys(KEYS)
-    args.update(world=0, episodes=4, max_frames=200, title="")
-    env_over = []
-    for arg in argv:
-        if "=" not in arg:
-            raise ValueError(f"bad argument {arg!r}: overrides look like key=value (e.g. run=runs/...)")
-        key, value = arg.split("=", 1)
-        if key.startswith("env."):
-            env_over.append(arg)
-        elif key in KEYS:
-            args[key] = value if key in ("run", "out", "title") else OmegaConf.from_dotlist([arg])[key]
-        else:
-            raise ValueError(f"unknown key {key!r}; allowed: {list(KEYS)} or env.<world keyword>")
+def parse(argv: list[str]) -> tuple[dict, dict]:
+    args, env_over = parse_tool_args(argv, DEFAULTS, text_keys=("run", "out", "title"))
     if bool(args["run"]) == bool(args["policy"]):
         raise ValueError("give exactly one of run=<run folder> or policy=expert|random")
     if args["policy"] and args["policy"] not in POLICIES:
@@ -75,7 +56,7 @@ def main(argv: list[str]) -> Path:
     args, env_over = parse(argv)
     if args["threads"]:
         torch.set_num_threads(int(args["threads"]))
-    overrides = OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
+    overrides = env_over
     world = args["world"]
     if args["run"]:
         run = load_run(args["run"], args["episodes"], args["seed"], overrides, args["device"])

@@ -12,7 +12,7 @@ replay/figure tools.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from envs import AUVTrackingEnv
 from sdamarl.algorithms import get_algorithm
 from sdamarl.trainer import load_checkpoint, make_env
 
-__all__ = ["LoadedRun", "load_run"]
+__all__ = ["LoadedRun", "load_run", "parse_tool_args"]
 
 
 @dataclass
@@ -86,6 +86,26 @@ def load_run(
     algo.make_learner(None).load_state_dict(state["learner"], optimisers=False)
     algo.load_state_dict(state["algorithm"])
     return LoadedRun(folder, cfg, env, algo.eval_policy, name, int(state["counters"]["frames"]), seed)
+
+
+def parse_tool_args(
+    argv: Sequence[str], defaults: Mapping[str, Any], text_keys: Sequence[str] = ("run", "out")
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``key=value`` arguments of the run tools (``recipes/evaluate.py``, ``recipes/replay.py``):
+    the keys of ``defaults`` (values parsed as YAML, except ``text_keys``, kept as strings) and
+    ``env.<world keyword>`` overrides, returned as a nested dict. Unknown keys raise, naming them."""
+    args, env_over = dict(defaults), []
+    for arg in argv:
+        if "=" not in arg:
+            raise ValueError(f"bad argument {arg!r}: overrides look like key=value (e.g. run=runs/...)")
+        key, value = arg.split("=", 1)
+        if key.startswith("env."):
+            env_over.append(arg)
+        elif key in args:
+            args[key] = value if key in text_keys else OmegaConf.from_dotlist([arg])[key]
+        else:
+            raise ValueError(f"unknown key {key!r}; allowed: {list(args)} or env.<world keyword>")
+    return args, OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -1,0 +1,205 @@
+"""The benchmark runner (recipes/benchmark.py, sdamarl.benchmark.cells/runners/robustness):
+the cells a preset plans, their commands, skip/resume/retry, failures that do not stop the others,
+the Ray runner, and the whole smoke preset end to end (tables, figures, results.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+from omegaconf import OmegaConf
+
+from sdamarl.benchmark.cells import cell_command, cell_state, plan_cells, run_cell
+from sdamarl.benchmark.records import cell_folder, load_benchmark
+from sdamarl.benchmark.robustness import conditions
+from tests.recipe_runs import ROOT, load_recipe
+
+bench = load_recipe("benchmark")
+
+
+def test_quick_preset_plans_every_cell_once_in_scenario_then_seed_order():
+    cfg = bench.configure([])
+    cells = plan_cells(cfg)
+    # main: 8 algorithms x 2 scenarios x 5 seeds; the T sweep (3 new groups) on 2v1; the ablation on 4v2
+    assert len(cells) == 8 * 2 * 5 + 3 * 5 + 3 * 5
+    assert len({c.name for c in cells}) == len(cells)
+    scenarios = [c.scenario for c in cells]
+    assert scenarios == sorted(scenarios)  # every 2v1 cell before any 4v2 one
+    first_2v1 = [c.seed for c in cells if c.scenario == "2v1"]
+    assert first_2v1 == sorted(first_2v1)  # whole seeds of every group first
+    by_group = {}
+    for c in cells:
+        by_group.setdefault(c.group, set()).add(c.scenario)
+    assert by_group["sdamarl"] == {"2v1", "4v2"}  # in all three studies, trained once per scenario
+    assert by_group["sdamarl_T50"] == {"2v1"}
+    assert by_group["sdamarl_no_bc"] == {"4v2"}
+    t10 = next(c for c in cells if c.group == "sdamarl_T10")
+    assert t10.algorithm == "sdamarl" and t10.overrides == ("algo.diffusion_steps=10",)
+
+
+def test_overrides_group_then_common_then_algorithm_only():
+    cells = plan_cells(bench.configure(["preset=smoke"]))
+    assert len(cells) == 14  # every group once on 2v1
+    sda = next(c for c in cells if c.group == "sdamarl_no_bc")
+    assert sda.overrides[0] == "algo.bc_weight=0.0"
+    assert sda.overrides[-2:] == ("harvest.num_envs=4", "harvest.frames_per_batch=40")
+    maddpg = next(c for c in cells if c.group == "maddpg")
+    assert not any(o.startswith("harvest.") for o in maddpg.overrides)  # MADDPG has no harvest keys
+
+
+def test_cell_command_fresh_and_resumed(tmp_path):
+    cfg = bench.configure([])
+    cell = next(c for c in plan_cells(cfg) if c.group == "sdamarl_T20")
+    folder = cell_folder(tmp_path, cell.group, cell.scenario, cell.seed)
+    fresh = cell_command(cell, folder, cfg, resume=False)
+    assert fresh[1].endswith("recipes/sdamarl.py")
+    for arg in (
+        f"out_dir={folder}",
+        "seed=0",
+        "env.scenario=2v1",
+        "collector.total_frames=160000",
+        "eval.interval=20000",  # 160 k / 8 evaluations
+        "checkpoint.interval=40000",  # 160 k / 4 checkpoints
+        "threads=1",
+        "algo.diffusion_steps=20",
+    ):
+        assert arg in fresh, arg
+    resumed = cell_command(cell, folder, cfg, resume=True)
+    assert f"resume={folder}" in resumed
+    assert not any(a.startswith(("seed=", "out_dir=", "algo.")) for a in resumed)  # its own config
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["action=train"], "'action'"),
+        (["runner.kind=slurm"], "'runner.kind'"),
+        (["total_frames=0"], "'total_frames'"),
+        (["seeds=[]"], "'seeds'"),
+        (["studies.main=[sdamarl,ppo]"], "unknown group 'ppo'"),
+    ],
+)
+def test_bad_config_names_the_key(argv, match):
+    with pytest.raises(ValueError, match=match):
+        bench.configure(argv)
+
+
+def test_rerun_into_a_folder_refuses_other_cells(tmp_path):
+    bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}"]))
+    bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}", "runner.workers=1"]))  # ok
+    with pytest.raises(ValueError, match="total_frames"):
+        bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}", "total_frames=800"]))
+
+
+def test_robustness_conditions_scale_the_runs_own_world():
+    conds = conditions({"scenario": "2v1", "current_strength": 0.5}, current=[0, 2], sonar_noise=[2])
+    assert conds["current_x0.0"] == {"current_strength": 0.0}
+    assert conds["current_x2.0"] == {"current_strength": 1.0}  # x the trained 0.5, not x the default
+    sonar = conds["sonar_noise_x2.0"]["sonar"]
+    # defaults (envs.config.SonarParams): 1 m, 1e-3 per m, 1 deg, 1 deg
+    assert sonar == pytest.approx(
+        {
+            "range_noise": 2.0,
+            "range_noise_fraction": 2e-3,
+            "azimuth_noise_deg": 2.0,
+            "elevation_noise_deg": 2.0,
+        }
+    )
+    with pytest.raises(ValueError, match="current factors"):
+        conditions({"scenario": "2v1"}, current=[-1])
+
+
+def _smoke(tmp_path, *extra):
+    return ["preset=smoke", f"out={tmp_path}", *extra]
+
+
+def test_failed_cell_is_reported_others_finish_and_rerun_retries(tmp_path, capsys):
+    argv = _smoke(
+        tmp_path,
+        "action=run",
+        "studies.main=[maddpg,broken]",
+        "studies.diffusion_steps=[]",
+        "studies.ablation=[]",
+        "groups.broken={label: broken, algorithm: maddpg, overrides: [algo.no_such_key=1]}",
+        "robustness=null",
+    )
+    bench.main(argv)
+    out = capsys.readouterr().out
+    assert "broken/2v1/seed0: failed" in out and "no_such_key" in out  # the log tail names the cause
+    assert "maddpg/2v1/seed0: done" in out
+    data = load_benchmark(tmp_path)
+    status = {r.group: r.status for r in data.records}
+    assert status == {"maddpg": "done", "broken": "failed"}
+    bench.main(argv)  # rerun: the done cell is skipped, the failed one retried (and kept aside)
+    out = capsys.readouterr().out
+    assert "maddpg/2v1/seed0: done (already done)" in out
+    assert "broken/2v1/seed0: failed" in out
+    assert list((tmp_path / "cells" / "broken" / "2v1").glob("seed0.failed-*"))
+
+
+def test_a_checkpointed_cell_resumes(tmp_path):
+    cfg = bench.configure(_smoke(tmp_path, "robustness=null"))
+    cell = next(c for c in plan_cells(cfg) if c.group == "maddpg")
+    folder = cell_folder(tmp_path, cell.group, cell.scenario, cell.seed)
+    folder.parent.mkdir(parents=True)
+    interrupted = [*cell_command(cell, folder, cfg, resume=False), "stop_at=200"]
+    subprocess.run(interrupted, check=True, cwd=ROOT, capture_output=True)
+    assert cell_state(folder) == "resumable"
+    result = run_cell(cell, tmp_path, cfg)
+    assert result["status"] == "done"
+    assert f"resume={folder}" in folder.with_name("seed0.log").read_text()
+    assert json.loads((folder / "curve.json").read_text())[-1]["frames"] == 400
+
+
+def test_ray_runner_runs_the_smoke_cells(tmp_path):
+    pytest.importorskip("ray")
+    argv = _smoke(
+        tmp_path,
+        "action=run",
+        "runner.kind=ray",
+        "studies.main=[maddpg,mappo]",
+        "studies.diffusion_steps=[]",
+        "studies.ablation=[]",
+    )
+    bench.main(argv)
+    data = load_benchmark(tmp_path)
+    assert sorted(r.group for r in data.records if r.done) == ["maddpg", "mappo"]
+    assert all(r.robustness and "sonar_noise_x2.0" in r.robustness for r in data.records)
+
+
+def test_smoke_preset_end_to_end(tmp_path):
+    """The CI test of the pipeline: every group trains, is re-evaluated, and lands in the report."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "benchmark.py"), *_smoke(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "14 done, 0 resumable, 0 failed, 0 new" in proc.stdout
+    data = load_benchmark(tmp_path)
+    assert len(data.records) == 14 and all(r.done for r in data.records)
+    for r in data.records:
+        assert (r.folder / "config.yaml").exists() and (r.folder / "checkpoint.pt").exists()
+        assert len(r.curve) == 2 and all(math.isfinite(e["wall_s"]) for e in r.curve)  # 2 evaluations
+        assert set(r.robustness) == {"current_x0.0", "current_x1.0", "current_x3.0", "sonar_noise_x2.0"}
+        cfg = OmegaConf.load(r.folder / "config.yaml")
+        assert cfg.seed == 0 and cfg.env.scenario == "2v1" and cfg.collector.total_frames == 400
+    assert set(data.references["2v1"]) == {"expert", "random"}
+    results = tmp_path / "results"
+    for name in ("results.md", "tables_main.md", "tables_main.csv", "marl_eval.json"):
+        assert (results / name).stat().st_size > 0, name
+    for name in ("convergence.png", "diffusion_steps.png", "ablation.png", "phases_2v1.png"):
+        assert (results / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    text = (results / "results.md").read_text()
+    assert all(f"C{k}" in text for k in range(1, 7))
+    again = subprocess.run(  # a rerun trains nothing
+        [sys.executable, str(ROOT / "recipes" / "benchmark.py"), *_smoke(tmp_path), "action=run"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert again.stdout.count("(already done)") == 14
