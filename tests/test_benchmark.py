@@ -203,3 +203,18 @@ def test_smoke_preset_end_to_end(tmp_path):
         text=True,
     )
     assert again.stdout.count("(already done)") == 14
+
+
+def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
+    from envs import PursuitExpert
+    from sdamarl.benchmark.reference import reference_metrics
+    from sdamarl.trainer import evaluate, make_env
+
+    world = ["env.max_steps=30", "env.compile_physics=false", "eval.episodes=3", "algo.lr=0.5"]
+    ref = reference_metrics("2v1", world)
+    env = make_env({"scenario": "2v1", "max_steps": 30, "compile_physics": False}, 3, 1000003)
+    expert = evaluate(PursuitExpert(env), env, 1000003)  # what a cell's evaluation would report
+    assert ref["expert"]["mean_distance"] == pytest.approx(expert["mean_distance"])
+    assert ref["expert"]["episodes"] == 3
+    assert ref["random"]["mean_distance"] > ref["expert"]["mean_distance"]
+    assert math.isfinite(ref["expert"]["mean_distance_sd"]) and ref["expert"]["mean_distance_sd"] > 0

@@ -10,25 +10,36 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
+
 from envs import PursuitExpert
 from sdamarl.benchmark.cells import REPO
+from sdamarl.evaluation import episode_metrics, summarize, tracking_metrics
 from sdamarl.loop import configure
-from sdamarl.trainer import evaluate, make_env
+from sdamarl.trainer import make_env
 
 __all__ = ["reference_metrics", "write_references"]
 
 
 def reference_metrics(scenario: str, overrides: Sequence[str] = ()) -> dict[str, dict[str, float]]:
     """Expert and random on ``scenario``'s evaluation worlds under the cells' ``env.*``/``eval.*``
-    overrides (the other overrides do not change the worlds)."""
+    overrides (the other overrides do not change the worlds): each cell's evaluation metrics
+    (:func:`tracking_metrics`), their SD over episodes (``<key>_sd``) and the episode count."""
     world = [o for o in overrides if o.split("=", 1)[0].split(".")[0] in ("env", "eval", "device")]
     cfg = configure(REPO / "recipes" / "maddpg.yaml", [f"env.scenario={scenario}", *world])
     env = make_env(cfg.env, cfg.eval.episodes, cfg.eval.seed, cfg.device)
-    thr = cfg.eval.threshold
-    return {
-        "expert": evaluate(PursuitExpert(env), env, cfg.eval.seed, threshold=thr),
-        "random": evaluate(None, env, cfg.eval.seed, threshold=thr),
-    }
+    out = {}
+    for name, policy in (("expert", PursuitExpert(env)), ("random", None)):
+        env.set_seed(cfg.eval.seed)
+        with torch.no_grad():
+            rollout = env.rollout(cfg.env.max_steps, policy, break_when_any_done=False)
+        per_episode = summarize(episode_metrics(rollout, cfg.eval.threshold))
+        out[name] = {
+            **tracking_metrics(rollout, cfg.eval.threshold),  # what every cell's evaluation reports
+            **{k: v for k, v in per_episode.items() if k.endswith("_sd")},  # SD over episodes
+            "episodes": int(cfg.eval.episodes),
+        }
+    return out
 
 
 def write_references(root: str | Path, scenarios: Sequence[str], overrides: Sequence[str] = ()) -> list[str]:
