@@ -154,6 +154,7 @@ def test_a_checkpointed_cell_resumes(tmp_path):
     assert json.loads((folder / "curve.json").read_text())[-1]["frames"] == 400
 
 
+@pytest.mark.slow  # starts a local Ray instance (~1 min); CI runs it with the learning runs
 def test_ray_runner_runs_the_smoke_cells(tmp_path):
     pytest.importorskip("ray")
     argv = _smoke(
