@@ -219,3 +219,20 @@ def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
     assert ref["expert"]["episodes"] == 3
     assert ref["random"]["mean_distance"] > ref["expert"]["mean_distance"]
     assert math.isfinite(ref["expert"]["mean_distance_sd"]) and ref["expert"]["mean_distance_sd"] > 0
+
+
+@pytest.mark.parametrize("preset", ["smoke", "quick", "paper"])
+def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
+    """A bad override would fail cells hours into a cluster run: each cell's command must resolve."""
+    from sdamarl.loop import configure
+
+    cfg = bench.configure([f"preset={preset}"])
+    for cell in plan_cells(cfg):
+        command = cell_command(cell, tmp_path / cell.name, cfg, resume=False)
+        run_cfg = configure(ROOT / "recipes" / f"{cell.algorithm}.yaml", command[2:])
+        assert run_cfg.collector.total_frames == cfg.total_frames
+        assert run_cfg.env.scenario == cell.scenario and run_cfg.seed == cell.seed
+        if preset == "paper":
+            assert run_cfg.device == "cuda" and run_cfg.network.actor_hidden == 256
+            if cell.algorithm == "sdamarl":  # its own Table 1 preset
+                assert run_cfg.algo.diffusion_interval == 1 and not run_cfg.network.share_eps

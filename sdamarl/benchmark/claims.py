@@ -20,6 +20,7 @@ has data, inconclusive otherwise. C5's "similar" part and its shape tests have t
 from __future__ import annotations
 
 import math
+import os
 import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -433,10 +434,11 @@ def _evidence_table(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _display_path(path: Path) -> str:
+    """``path`` relative to the working directory (links kept), else its name: no machine paths."""
     try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+        return str(Path(os.path.abspath(path)).relative_to(Path.cwd()))
     except ValueError:
-        return str(path)
+        return Path(path).name
 
 
 def write_results_md(
