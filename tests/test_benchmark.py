@@ -236,3 +236,35 @@ def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
             assert run_cfg.device == "cuda" and run_cfg.network.actor_hidden == 256
             if cell.algorithm == "sdamarl":  # its own Table 1 preset
                 assert run_cfg.algo.diffusion_interval == 1 and not run_cfg.network.share_eps
+
+
+@pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it
+def test_sigterm_checkpoints_the_running_cell_and_the_rerun_resumes_it(tmp_path):
+    import signal
+    import time
+
+    argv = _smoke(
+        tmp_path,
+        "action=run",
+        "studies.main=[maddpg]",
+        "studies.diffusion_steps=[]",
+        "studies.ablation=[]",
+        "total_frames=8000",
+        "checkpoints=8",  # every 1000 frames
+        "robustness=null",
+    )
+    command = [sys.executable, str(ROOT / "recipes" / "benchmark.py"), *argv]
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    folder = cell_folder(tmp_path, "maddpg", "2v1", 0)
+    deadline = time.time() + 120
+    while not (folder / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)  # the benchmark passes it on: the cell checkpoints and stops
+    proc.communicate(timeout=120)
+    log = folder.with_name("seed0.log").read_text()
+    assert "SIGTERM received: checkpointed at" in log
+    assert cell_state(folder) == "resumable" and not (folder / "metrics.json").exists()
+    rerun = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    assert "maddpg/2v1/seed0: done" in rerun.stdout, rerun.stdout[-2000:]
+    assert f"resume={folder}" in folder.with_name("seed0.log").read_text()
+    assert json.loads((folder / "curve.json").read_text())[-1]["frames"] == 8000

@@ -105,12 +105,13 @@ def cell_command(cell: Cell, folder: Path, cfg: DictConfig, resume: bool) -> lis
 
 
 def cell_state(folder: Path) -> str:
-    """``done`` (metrics.json and a done cell.json), ``resumable`` (a checkpoint), ``failed``
-    (cell.json says so) or ``new``."""
+    """``done`` (metrics.json and a done cell.json), ``resumable`` (a checkpoint: interrupted, or
+    killed mid-run), ``failed`` (cell.json says so) or ``new``."""
     info = _read(folder / "cell.json")
     if (folder / "metrics.json").exists() and info.get("status") == "done":
         return "done"
-    if info.get("status") == "failed":
+    clean_stop = info.get("returncode") == 0 and (folder / "checkpoint.pt").exists()
+    if info.get("status") == "failed" and not clean_stop:  # (older runners marked a signal "failed")
         return "failed"
     if (folder / "checkpoint.pt").exists() and (folder / "config.yaml").exists():
         return "resumable"
@@ -156,8 +157,10 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
             LIVE.discard(proc)
     wall = float(previous or 0.0) + time.perf_counter() - t0
     ok = code == 0 and (folder / "metrics.json").exists()
+    # stopped by a signal (the run checkpointed and exited cleanly): resumable, not failed
+    interrupted = not ok and code == 0 and (folder / "checkpoint.pt").exists()
     info = {
-        "status": "done" if ok else "failed",
+        "status": "done" if ok else "interrupted" if interrupted else "failed",
         "returncode": code,
         "wall_s": wall,
         "resumed": resume,
@@ -165,14 +168,14 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
         "host": socket.gethostname(),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }
-    if not ok:
+    if not ok and not interrupted:
         info["log_tail"] = _tail(log_path(folder))
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "cell.json").write_text(json.dumps(info, indent=2))
     result = {"cell": cell.name, "status": info["status"], "wall_s": wall, "returncode": code}
     if ok:
         result.update(_robustness(folder, cfg))
-    else:
+    elif not interrupted:
         result["log_tail"] = info["log_tail"]
     return result
 

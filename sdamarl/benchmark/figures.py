@@ -475,7 +475,7 @@ def _legend(fig: plt.Figure, axes: Sequence[plt.Axes]) -> None:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
     if handles:
-        fig.legend(handles.values(), handles.keys(), loc="outside right upper", fontsize=9)
+        fig.legend(handles.values(), handles.keys(), loc="outside right center", fontsize=9)
 
 
 def _caption(data: BenchmarkData, counts: list[int], note: str = "") -> str:

@@ -121,6 +121,8 @@ def read_cell(root: Path, group: str, scenario: str, seed: int) -> CellRecord:
     cell = _json(folder / "cell.json") or {}
     metrics = _json(folder / "metrics.json")
     status = cell.get("status", "pending")
+    if status == "interrupted":  # checkpointed on a signal: resumed by the next run
+        status = "pending"
     if status == "done" and metrics is None:
         status = "failed"  # the process ended without its metrics: report, do not score
     wall = cell.get("wall_s")
