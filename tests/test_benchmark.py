@@ -116,6 +116,7 @@ def _smoke(tmp_path, *extra):
     return ["preset=smoke", f"out={tmp_path}", *extra]
 
 
+@pytest.mark.slow  # ~1 min: two benchmark runs of two cells
 def test_failed_cell_is_reported_others_finish_and_rerun_retries(tmp_path, capsys):
     argv = _smoke(
         tmp_path,
@@ -140,6 +141,7 @@ def test_failed_cell_is_reported_others_finish_and_rerun_retries(tmp_path, capsy
     assert list((tmp_path / "cells" / "broken" / "2v1").glob("seed0.failed-*"))
 
 
+@pytest.mark.slow  # ~30 s: a cell stopped at half its frames, then resumed
 def test_a_checkpointed_cell_resumes(tmp_path):
     cfg = bench.configure(_smoke(tmp_path, "robustness=null"))
     cell = next(c for c in plan_cells(cfg) if c.group == "maddpg")
