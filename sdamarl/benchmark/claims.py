@@ -221,16 +221,8 @@ def _converges_faster(data: BenchmarkData, statement: str, reps: int, seed: int)
 
 
 def wall_per_frame(cell: CellRecord, total_frames: int | None = None) -> float | None:
-    """Training wall seconds per frame of a cell: ``wall_s / frames`` at its last evaluation with a
-    ``wall_s``, else the cell's process time ``cell.wall_s`` over its last frames (or
-    ``total_frames``); None when neither is known (``figures.ms_per_frame`` in seconds)."""
-    timed = [e for e in cell.curve or () if e.get("wall_s") is not None and e.get("frames", 0) > 0]
-    if timed:
-        return float(timed[-1]["wall_s"]) / float(timed[-1]["frames"])
-    frames = float(cell.curve[-1]["frames"]) if cell.curve else total_frames
-    if cell.wall_s is None or not frames:
-        return None
-    return cell.wall_s / float(frames)
+    """Training wall seconds per frame of a cell (:meth:`CellRecord.seconds_per_frame`)."""
+    return cell.seconds_per_frame(total_frames)
 
 
 def _direction(xs: Sequence[float], ys: Sequence[float], reps: int, seed: int) -> tuple[int | None, tuple]:

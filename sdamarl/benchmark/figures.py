@@ -126,13 +126,8 @@ def ms_per_frame(record: CellRecord, total_frames: int | None = None) -> float |
 
         ms_per_frame(record)  # curve [..., {"frames": 1000, "wall_s": 2.0}] -> 2.0
     """
-    timed = [e for e in record.curve or () if e.get("wall_s") is not None and e.get("frames", 0) > 0]
-    if timed:
-        return 1000.0 * float(timed[-1]["wall_s"]) / float(timed[-1]["frames"])
-    frames = float(record.curve[-1]["frames"]) if record.curve else total_frames
-    if record.wall_s is None or not frames:
-        return None
-    return 1000.0 * record.wall_s / float(frames)
+    seconds = record.seconds_per_frame(total_frames)
+    return None if seconds is None else 1000.0 * seconds
 
 
 def convergence_figure(

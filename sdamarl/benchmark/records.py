@@ -69,6 +69,18 @@ class CellRecord:
     def done(self) -> bool:
         return self.status == "done" and self.metrics is not None
 
+    def seconds_per_frame(self, total_frames: int | None = None) -> float | None:
+        """Training wall seconds per frame: ``wall_s / frames`` at the last evaluation with a
+        ``wall_s`` (the loop's own clock, summed over resumed pieces), else the cell's process time
+        over its last frames (or ``total_frames``); None when neither is known."""
+        timed = [e for e in self.curve or () if e.get("wall_s") is not None and e.get("frames", 0) > 0]
+        if timed:
+            return float(timed[-1]["wall_s"]) / float(timed[-1]["frames"])
+        frames = float(self.curve[-1]["frames"]) if self.curve else total_frames
+        if self.wall_s is None or not frames:
+            return None
+        return self.wall_s / float(frames)
+
     def score(self, metric: str) -> float:
         """The seed's value of ``metric``: the mean over its last evaluations."""
         if not self.done:
