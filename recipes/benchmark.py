@@ -117,7 +117,7 @@ def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
     if ph:
         cells = data.cells(ph.group, ph.scenario) if ph.group in data.groups else []
         if cells:  # one evaluation episode of the first finished seed
-            run = load_run(cells[0].folder, episodes=4)
+            run = load_run(cells[0].folder, episodes=8)
             phases = run.rollout()
             note = f"{data.label(ph.group)}, seed {cells[0].seed}, {run.frames:,} frames"
     made = figures.make_all_figures(data, out / "figures", phases_rollout=phases, phases_note=note)

@@ -243,3 +243,13 @@ def test_phases_of_an_expert_rollout(bench, tmp_path):
     )
     assert set(out) == {"phases_2v1"} and out["phases_2v1"].name == "phases_2v1.png"
     assert _is_png(out["phases_2v1"])
+
+
+def test_tracking_world_is_the_first_where_every_auv_tracks():
+    from sdamarl.benchmark.figures import tracking_world
+
+    partial = _hand_rollout([[0.5, 0.2, 0.05], [0.6, 0.5, 0.4]])[0]  # AUV 1 never tracks
+    full = _hand_rollout([[0.5, 0.1, 0.05], [0.3, 0.07, 0.05]])[0]
+    ro = torch.stack([partial.detach(), full.detach(), full.detach()])
+    assert tracking_world(ro) == 1
+    assert tracking_world(torch.stack([partial.detach()])) is None

@@ -46,6 +46,7 @@ __all__ = [
     "ms_per_frame",
     "phase_boundaries",
     "phases_figure",
+    "tracking_world",
 ]
 
 #: metrics that are fractions 0-1, drawn in %
@@ -289,6 +290,18 @@ def phase_boundaries(
     return torch.stack(out, -1).long()
 
 
+def tracking_world(
+    rollout: TensorDictBase, threshold: float = TRACKING_THRESHOLD, encircle_radius: float = ENCIRCLE_RADIUS
+) -> int | None:
+    """The first world of ``rollout`` in which every AUV reaches the track phase (None if none):
+    Fig. 7 shows an episode that gets through all three phases."""
+    for world in range(rollout.batch_size[0]):
+        n_t = _episode_length(rollout, world)
+        if bool((phase_boundaries(rollout, world, threshold, encircle_radius)[:, 1] < n_t).all()):
+            return world
+    return None
+
+
 def phases_figure(
     rollout: TensorDictBase,
     path: str | Path,
@@ -392,8 +405,13 @@ def make_all_figures(
         if isinstance(phases_rollout, TensorDictBase):
             phases_rollout = {_scenario_of(phases_rollout): phases_rollout}
         for scenario, ro in phases_rollout.items():
+            world = tracking_world(ro)
+            how = f"world {world}: the first evaluation world where every AUV reaches the track phase"
+            if world is None:
+                world, how = 0, "world 0 (no evaluation world has every AUV in the track phase)"
+            note = "; ".join(x for x in (phases_note, how) if x)
             out[f"phases_{scenario}"] = phases_figure(
-                ro, out_dir / f"phases_{scenario}.png", note=phases_note
+                ro, out_dir / f"phases_{scenario}.png", world=world, note=note
             )
     return out
 
