@@ -78,6 +78,12 @@ def benchmark_folder(cfg: DictConfig) -> Path:
 def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
     states = summarize_states(root, plan_cells(cfg))
     print(f"{root}: " + ", ".join(f"{len(v)} {k}" for k, v in states.items()))
+    eta, left = load_benchmark(root).remaining_seconds(cfg.runner.workers)
+    if left and eta == eta:  # not NaN
+        print(
+            f"  about {eta / 3600:.1f} h left for {left} cells with {cfg.runner.workers} workers "
+            "(median wall time of the finished cells of each group and scenario)"
+        )
     for name in states["failed"]:
         print(f"  failed: {name} (see {root}/cells/{name}.log)")
     return states

@@ -270,3 +270,28 @@ def test_sigterm_checkpoints_the_running_cell_and_the_rerun_resumes_it(tmp_path)
     assert "maddpg/2v1/seed0: done" in rerun.stdout, rerun.stdout[-2000:]
     assert f"resume={folder}" in folder.with_name("seed0.log").read_text()
     assert json.loads((folder / "curve.json").read_text())[-1]["frames"] == 8000
+
+
+def test_remaining_time_from_the_finished_cells(tmp_path):
+    from sdamarl.benchmark.records import BenchmarkData, CellRecord
+
+    def cell(group, scenario, seed, wall=None):
+        status = "done" if wall else "pending"
+        return CellRecord(
+            group, scenario, seed, tmp_path, status, {"mean_last_3": {}} if wall else None, wall_s=wall
+        )
+
+    records = [
+        cell("a", "2v1", 0, 100.0),
+        cell("a", "2v1", 1, 300.0),
+        cell("b", "2v1", 0, 50.0),
+        cell("a", "2v1", 2),  # median of a/2v1: 200
+        cell("b", "2v1", 1),  # 50
+        cell("c", "2v1", 0),  # no c yet: median of 2v1 = 100
+        cell("a", "4v2", 0),  # no 4v2 yet: median of all = 100
+    ]
+    data = BenchmarkData(tmp_path, {}, {}, ["2v1"], [0], 10, records, {})
+    assert data.remaining_seconds(workers=1) == (450.0, 4)
+    assert data.remaining_seconds(workers=2) == (225.0, 4)
+    empty = BenchmarkData(tmp_path, {}, {}, ["2v1"], [0], 10, [cell("a", "2v1", 0)], {})
+    assert math.isnan(empty.remaining_seconds()[0])

@@ -115,6 +115,27 @@ class BenchmarkData:
     def label(self, group: str) -> str:
         return self.groups[group].label
 
+    def remaining_seconds(self, workers: int = 1) -> tuple[float, int]:
+        """(estimated wall seconds, cells) left: each unfinished cell costs the median wall time of
+        the finished cells of its group and scenario, else of its scenario, else of all; the sum is
+        shared by ``workers``. NaN while no cell has finished."""
+        done = [r for r in self.records if r.done and r.wall_s]
+        left = [r for r in self.records if not r.done]
+        if not done:
+            return math.nan, len(left)
+
+        def median(xs: list[float]) -> float:
+            xs = sorted(xs)
+            return (xs[(len(xs) - 1) // 2] + xs[len(xs) // 2]) / 2
+
+        everything = median([r.wall_s for r in done])
+        total = 0.0
+        for r in left:
+            same = [d.wall_s for d in done if d.group == r.group and d.scenario == r.scenario]
+            scen = [d.wall_s for d in done if d.scenario == r.scenario]
+            total += median(same) if same else median(scen) if scen else everything
+        return total / max(1, workers), len(left)
+
     def study_scenarios(self, study: str) -> list[str]:
         """The scenarios ``study`` runs on (the main ``scenarios`` unless it has its own)."""
         return self.scenarios_of.get(study, self.scenarios)
