@@ -1,7 +1,7 @@
 """The benchmark: the paper's tables and figures over seeds, from one resumable command.
 
     python recipes/benchmark.py [preset=smoke|quick|paper] [out=runs/benchmark-quick]
-        [action=all|run|report|status] [runner.kind=local|ray] [runner.workers=2]
+        [action=all|run|report|status] [runner=local|ray] [runner.workers=2]
         [runner.address=auto] [seeds=[0,1,2]] [publish=true] [key=value ...]
 
     1  plan the cells: (group, scenario, seed) of every study       sdamarl.benchmark.cells.plan_cells
@@ -46,6 +46,8 @@ OPEN = ("groups", "studies", "study_scenarios", "algorithm_overrides", "robustne
 
 
 def configure(argv: list[str]) -> DictConfig:
+    # runner=ray is short for runner.kind=ray
+    argv = [f"runner.kind={a.split('=', 1)[1]}" if a.startswith("runner=") else a for a in argv]
     cfg = load_config(HERE / "benchmark.yaml", argv, open_sections=OPEN)
     check_choices(cfg, {"action": ACTIONS, "runner.kind": RUNNERS})
     for key in ("total_frames", "evaluations", "checkpoints"):

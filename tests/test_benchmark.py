@@ -40,6 +40,11 @@ def test_quick_preset_plans_every_cell_once_in_scenario_then_seed_order():
     assert t10.algorithm == "sdamarl" and t10.overrides == ("algo.diffusion_steps=10",)
 
 
+def test_runner_shorthand():
+    assert bench.configure(["runner=ray"]).runner.kind == "ray"
+    assert bench.configure([]).runner.kind == "local"
+
+
 def test_overrides_group_then_common_then_algorithm_only():
     cells = plan_cells(bench.configure(["preset=smoke"]))
     assert len(cells) == 14  # every group once on 2v1
