@@ -3,13 +3,16 @@
     python recipes/bench_train.py                                # every algorithm + the T sweep
     python recipes/bench_train.py --algorithms maddpg sdamarl --steps 5 --frames 4096 env.scenario=8v3
     python recipes/bench_train.py --profile maddpg               # where one update's time goes
+    python recipes/bench_train.py --compile eager                # skip the compiled rows
 
 For each variant: env-frames/s and updates/s of the recipe's own collect-store-update round (its
 default schedule; harvest rounds included for SDA-MARL), the median time of one update and, for
 SDA-MARL, of one diffusion action sample (a DDPM chain of T steps for all worlds). The T sweep runs
 SDA-MARL at T = 5, 10, 20, 50 with the diffusion agents updated at every update as in the paper
-(``algo.diffusion_interval=1``), beside the default recipe. The frames/s of MADDPG is the peer
-(``vs MADDPG``). Run it on an idle machine: anything running beside it changes every figure.
+(``algo.diffusion_interval=1``), beside the default recipe. Each algorithm runs eager and with
+``compile=true`` (each update step's loss under ``torch.compile``; ``vs eager``: updates/s of the
+compiled row over the eager one). The frames/s of MADDPG is the peer (``vs MADDPG``). Run it on
+an idle machine: anything running beside it changes every figure.
 """
 
 from __future__ import annotations
@@ -88,6 +91,7 @@ class Round:
 def bench_variant(name: str, overrides: list[str], frames: int, repeats: int) -> dict[str, float]:
     """Run ``name``'s round until ``frames`` frames after its first update, timing the rounds and
     the updates within them."""
+    torch._dynamo.reset()  # each variant compiles afresh (dynamo's cache is per code object)
     run = Round(name, overrides)
     try:
         while run.learner.updates == 0:  # fill the buffer to S_min / compile (not timed)
@@ -147,6 +151,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--frames", type=int, default=8192, help="timed frames per variant")
     p.add_argument("--repeats", type=int, default=10, help="repeats of the single-call timings")
     p.add_argument("--profile", metavar="ALGORITHM", help="profile 50 updates of one algorithm instead")
+    p.add_argument(
+        "--compile",
+        choices=("eager", "compiled", "both"),
+        default="both",
+        help="algorithm rows eager (compile=false), compiled (compile=true) or both (the T sweep: eager)",
+    )
     p.add_argument("overrides", nargs="*", help="config overrides for every variant, e.g. env.scenario=4v2")
     args = p.parse_args(argv)
     extra = [*args.overrides, "logger.progress=false"]
@@ -154,7 +164,12 @@ def main(argv: list[str] | None = None) -> None:
         profile_updates(args.profile, extra)
         return
     names = sorted(args.algorithms, key=lambda n: n != "maddpg")  # the peer first
-    variants = [(name, name, []) for name in names]
+    modes = {"eager": [False], "compiled": [True], "both": [False, True]}[args.compile]
+    variants = [
+        (f"{name} compiled" if c else name, name, ["compile=true"] if c else [])
+        for name in names
+        for c in modes
+    ]
     variants += [
         (
             f"sdamarl T={t} diffusion_interval=1",
@@ -164,13 +179,24 @@ def main(argv: list[str] | None = None) -> None:
         for t in args.steps
     ]
     print(f"{torch.get_num_threads()} threads, {args.frames} timed frames per variant, overrides: {extra}")
-    cols = ("variant", "frames/s", "updates/s", "1 update (ms)", "1 sample (ms)", "frames/s vs MADDPG")
+    cols = (
+        "variant",
+        "frames/s",
+        "updates/s",
+        "1 update (ms)",
+        "1 sample (ms)",
+        "frames/s vs MADDPG",
+        "updates/s vs eager",
+    )
     print(" | ".join(f"{c:>18}" for c in cols))
-    peer = None
+    peer, eager = None, {}
     for label, name, o in variants:
         r = bench_variant(name, [*extra, *o], args.frames, args.repeats)
         if name == "maddpg" and not o:
             peer = r["frames_per_s"]
+        if not o:
+            eager[name] = r["updates_per_s"]
+        compiled = o == ["compile=true"] and name in eager
         cells = [
             label,
             f"{r['frames_per_s']:.0f}",
@@ -178,6 +204,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{r['update_ms']:.1f}",
             f"{r['sample_ms']:.2f}",
             f"{r['frames_per_s'] / peer:.2f}" if peer else "–",
+            f"{r['updates_per_s'] / eager[name]:.2f}" if compiled else "–",
         ]
         print(" | ".join(f"{c:>18}" for c in cells), flush=True)
 

@@ -154,6 +154,7 @@ class Learner:
         tau: float,
         grad_clip: float | None = None,
         on_priorities: Callable[[TensorDictBase], None] | None = None,
+        compile: bool = False,
     ) -> None:
         names = [s.name for s in steps]
         if len(set(names)) != len(names):
@@ -187,6 +188,13 @@ class Learner:
                 for name in opts:
                     self._targets[name].append((loss, net))
         self.updates = 0
+        #: each step's forward: the loss module itself, or ``torch.compile`` of it (same parameters)
+        self.compiled = bool(compile)
+        if compile:  # several objectives back-propagate one forward (retain_graph): no donated buffers
+            torch._functorch.config.donated_buffer = False
+        self._forward = {
+            s.name: torch.compile(s.loss, dynamic=False) if compile else s.loss for s in self.steps
+        }
 
     def losses(self) -> dict[str, LossModule]:
         """Every loss module by the name of its step."""
@@ -208,7 +216,7 @@ class Learner:
             if step.batch not in batches:
                 batches[step.batch] = sources[step.batch]()
             batch = batches[step.batch]
-            out = step.loss(batch)
+            out = self._forward[step.name](batch)
             loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
             due = [(n, o) for n, o in step.objectives.items() if step.calls % o.every == 0]
             grads = []

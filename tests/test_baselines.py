@@ -187,3 +187,31 @@ def test_a_baselines_step_loss_swaps_from_config():
     assert set(algo.steps[0].objectives) == {"critic", "actor"}
     with pytest.raises(ValueError, match=r"algo\.loss"):
         build_algorithm("maddpg", "algo.loss=no_such_loss")
+
+
+@pytest.mark.slow  # torch.compile of the critic and actor losses: ~30 s
+def test_compiled_updates_match_eager_updates():
+    """compile=true runs each step's loss under torch.compile: the same losses, the same steps."""
+    from torch._dynamo.utils import counters
+
+    runs, graphs = {}, {}
+    for compile_ in (False, True):
+        before = counters["stats"]["unique_graphs"]
+        algo, env = build_algorithm("maddpg", f"compile={str(compile_).lower()}")
+        rb = algo.make_buffer()
+        rb.extend(_batch(env, 64), source=0)
+        learner = algo.make_learner(rb)
+        assert learner.compiled is compile_
+        torch.manual_seed(3)  # the same sampled batches
+        logs = [learner.update(algo.sources(rb)) for _ in range(3)]
+        graphs[compile_] = counters["stats"]["unique_graphs"] - before
+        runs[compile_] = (logs, _snap(algo.loss.actor_network_params), _snap(algo.loss.value_network_params))
+    assert graphs[False] == 0 and graphs[True] > 0  # the compiled run really traced graphs
+    (eager_logs, ea, eq), (comp_logs, ca, cq) = runs[False], runs[True]
+    for e, c in zip(eager_logs, comp_logs, strict=True):
+        assert e.keys() == c.keys()
+        for k in e:
+            torch.testing.assert_close(c[k], e[k], rtol=1e-4, atol=1e-5)
+    for e, c in ((ea, ca), (eq, cq)):
+        for k in e:
+            torch.testing.assert_close(c[k], e[k], rtol=1e-4, atol=1e-5)

@@ -164,6 +164,7 @@ class Algorithm:
             tau=a.tau,
             grad_clip=a.grad_clip,
             on_priorities=None if rb is None else rb.update_priority,
+            compile=bool(self.cfg.get("compile", False)),
         )
 
     # -------------------------------------------------------------- checkpoint
