@@ -3,6 +3,7 @@ never asserted here)."""
 
 from __future__ import annotations
 
+import pytest
 from recipe_runs import TINY, load_recipe
 
 
@@ -18,11 +19,34 @@ def _rows(out: str) -> dict[str, list[str]]:
 def test_bench_train_times_each_algorithm_against_maddpg(capsys):
     bench = load_recipe("bench_train")
     tiny = [t for t in TINY if not t.startswith(("eval.", "checkpoint.", "collector.total_frames"))]
-    bench.main(["--algorithms", "mappo", "maddpg", "--steps", "--frames", "80", "--repeats", "1", *tiny])
+    args = [
+        "--algorithms",
+        "mappo",
+        "maddpg",
+        "--steps",
+        "--frames",
+        "80",
+        "--repeats",
+        "1",
+        "--compile",
+        "eager",
+    ]
+    bench.main([*args, *tiny])
     rows = _rows(capsys.readouterr().out)
     assert list(rows) == ["variant", "maddpg", "mappo"]  # the peer first
-    assert rows["maddpg"][-1] == "1.00" and float(rows["mappo"][0]) > 0
+    assert rows["maddpg"][-2] == "1.00" and float(rows["mappo"][0]) > 0
     assert rows["mappo"][2] == "nan"  # no single-update timing for on-policy sources
+    assert rows["maddpg"][-1] == "–"  # no compiled row to compare
+
+
+@pytest.mark.slow  # torch.compile of MADDPG's losses
+def test_bench_train_prints_eager_and_compiled_rows(capsys):
+    bench = load_recipe("bench_train")
+    tiny = [t for t in TINY if not t.startswith(("eval.", "checkpoint.", "collector.total_frames"))]
+    bench.main(["--algorithms", "maddpg", "--steps", "--frames", "80", "--repeats", "1", *tiny])
+    rows = _rows(capsys.readouterr().out)
+    assert list(rows) == ["variant", "maddpg", "maddpg compiled"]
+    assert float(rows["maddpg compiled"][-1]) > 0  # updates/s compiled over eager
 
 
 def test_bench_env_prints_the_default_env_against_itself(capsys):
