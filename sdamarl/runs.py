@@ -26,7 +26,7 @@ from envs import AUVTrackingEnv
 from sdamarl.algorithms import get_algorithm
 from sdamarl.trainer import load_checkpoint, make_env
 
-__all__ = ["LoadedRun", "load_run", "parse_tool_args"]
+__all__ = ["LoadedRun", "load_run", "parse_tool_args", "with_overrides"]
 
 
 @dataclass
@@ -44,6 +44,12 @@ class LoadedRun:
     @property
     def threshold(self) -> float:
         return float(self.cfg.eval.threshold)
+
+    def world(self, env_overrides: Mapping[str, Any] | None = None, episodes: int | None = None):
+        """Another evaluation world for this run's policy: its own world config with
+        ``env_overrides`` merged in, ``episodes`` worlds (default as many as ``self.env``)."""
+        env_cfg = with_overrides(self.cfg.env, env_overrides)
+        return make_env(env_cfg, episodes or self.env.num_envs, self.seed, self.cfg.device)
 
     def rollout(self, steps: int | None = None, seed: int | None = None) -> TensorDictBase:
         """One full episode in every world (reseeded with ``seed``, default the run's eval seed)."""
@@ -72,9 +78,7 @@ def load_run(
         raise ValueError(f"bad value for 'run': {str(folder)!r} has no checkpoint.pt (not trained yet)")
     cfg = OmegaConf.load(folder / "config.yaml")
     OmegaConf.set_struct(cfg, False)
-    if env_overrides:
-        dotted = [f"{k}={_yaml(v)}" for k, v in _flatten(dict(env_overrides)).items()]
-        cfg.env = OmegaConf.merge(cfg.env, OmegaConf.from_dotlist(dotted))
+    cfg.env = with_overrides(cfg.env, env_overrides)
     if device:
         cfg.device = device
     seed = int(cfg.eval.seed if seed is None else seed)
@@ -86,6 +90,12 @@ def load_run(
     algo.make_learner(None).load_state_dict(state["learner"], optimisers=False)
     algo.load_state_dict(state["algorithm"])
     return LoadedRun(folder, cfg, env, algo.eval_policy, name, int(state["counters"]["frames"]), seed)
+
+
+def with_overrides(env_cfg: DictConfig, overrides: Mapping[str, Any] | None) -> DictConfig:
+    """The ``env`` section with world keywords merged in (nested groups as dicts; dotted keys
+    such as ``"sonar.range_noise"`` pass through to the world, which accepts them)."""
+    return OmegaConf.merge(env_cfg, OmegaConf.create(dict(overrides))) if overrides else env_cfg
 
 
 def parse_tool_args(
@@ -106,22 +116,3 @@ def parse_tool_args(
         else:
             raise ValueError(f"unknown key {key!r}; allowed: {list(args)} or env.<world keyword>")
     return args, OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def _yaml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, list | tuple):
-        return "[" + ",".join(_yaml(x) for x in v) + "]"
-    return str(v)

@@ -139,22 +139,9 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
     resume = state == "resumable"
     command = cell_command(cell, folder, cfg, resume)
     timeout = cfg.runner.get("timeout_s")
-    env = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "offline"}
     previous = _read(folder / "cell.json").get("wall_s", 0.0) if resume else 0.0
     t0 = time.perf_counter()
-    with open(log_path(folder), "a") as log:
-        log.write(f"\n$ {' '.join(command)}\n")
-        log.flush()
-        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=REPO, env=env)
-        LIVE.add(proc)
-        try:
-            code = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            code = proc.wait()
-            log.write(f"\nkilled: ran past runner.timeout_s={timeout}\n")
-        finally:
-            LIVE.discard(proc)
+    code = _run_logged(command, folder, timeout)
     wall = float(previous or 0.0) + time.perf_counter() - t0
     ok = code == 0 and (folder / "metrics.json").exists()
     # stopped by a signal (the run checkpointed and exited cleanly): resumable, not failed
@@ -196,12 +183,29 @@ def _robustness(folder: Path, cfg: DictConfig) -> dict[str, Any]:
     ]
     if cfg.runner.get("threads"):
         command.append(f"--threads={cfg.runner.threads}")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    code = _run_logged(command, folder)
+    return {"robustness": "done" if code == 0 else f"failed (exit {code}, see {log_path(folder).name})"}
+
+
+def _run_logged(command: list[str], folder: Path, timeout: float | None = None) -> int:
+    """Run ``command`` (a child process of the cell) with its output appended to the cell's log;
+    it is in :data:`LIVE` meanwhile, so a stopping runner passes its signal on. Returns the exit
+    code (-9 when killed for running past ``timeout`` seconds)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "offline"}
     with open(log_path(folder), "a") as log:
         log.write(f"\n$ {' '.join(command)}\n")
         log.flush()
-        code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, cwd=REPO, env=env).returncode
-    return {"robustness": "done" if code == 0 else f"failed (exit {code}, see {log_path(folder).name})"}
+        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=REPO, env=env)
+        LIVE.add(proc)
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            log.write(f"\nkilled: ran past runner.timeout_s={timeout}\n")
+            return -9
+        finally:
+            LIVE.discard(proc)
 
 
 def log_path(folder: Path) -> Path:

@@ -60,12 +60,12 @@ def evaluate_robustness(
 ) -> dict[str, dict[str, float]]:
     """The run's deterministic policy under every condition; writes ``robustness.json``."""
     folder = Path(folder)
-    cfg = OmegaConf.load(folder / "config.yaml")
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    run = load_run(folder, episodes=episodes)  # the checkpoint is read once
+    env_cfg = OmegaConf.to_container(run.cfg.env, resolve=True)
     results = {}
     for name, overrides in conditions(env_cfg, current, sonar_noise).items():
-        run = load_run(folder, episodes=episodes, env_overrides=overrides)
-        results[name] = evaluate(run.policy, run.env, run.seed, threshold=run.threshold)
+        env = run.world(overrides)
+        results[name] = evaluate(run.policy, env, run.seed, threshold=run.threshold)
     (folder / "robustness.json").write_text(json.dumps(results, indent=2))
     return results
 
