@@ -46,9 +46,7 @@ def main(argv: list[str]) -> dict:
             env.set_seed(cfg.seed)  # both policies face the same worlds
             bar.set_postfix(scenario=scenario, policy=name)
             policy = PursuitExpert(env) if name == "expert" else None
-            rollout = env.rollout(
-                steps, policy, break_when_any_done=False, callback=lambda *_: bar.update(1)
-            )
+            rollout = env.rollout(steps, policy, break_when_any_done=False, callback=lambda *_: bar.update(1))
             results.setdefault(scenario, {})[name] = tracking_metrics(rollout, cfg.threshold)
             if cfg.figures and name == "expert":
                 plot_trajectories_3d(

@@ -5,7 +5,8 @@ Pieces:
 - :class:`DiffusionSchedule` / :func:`make_schedule` — β schedules ("vp", "linear", "cosine") and
   every derived coefficient of Step 1 (forward process) and Step 2 (x̂0, posterior mean, σ_t).
 - :class:`EpsNetwork` — ε_θ(x_t, t, s): one network per AUV (or shared), batched over agents with
-  :class:`torchrl.modules.MultiAgentMLP` (vmap over stacked parameters, no Python loop over agents).
+  TorchRL's ``MultiAgentMLP`` (as :class:`~sdamarl.multiagent_mlp.StackedMultiAgentMLP`: one batched
+  matrix product per layer over stacked parameters, no Python loop over agents).
 - :class:`DiffusionPolicy` — ancestral DDPM sampler with x̂0 clipping, optional truncated
   back-propagation (``grad_steps``), a deterministic DDIM sampler (η = 0) and the ε-MSE loss.
 - :class:`DiffusionActor` — TensorDict wrapper (``("agents", "observation")`` →
@@ -27,7 +28,9 @@ from tensordict.nn.probabilistic import InteractionType, interaction_type
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
-from torchrl.modules import MultiAgentMLP, SafeModule
+from torchrl.modules import SafeModule
+
+from sdamarl.multiagent_mlp import StackedMultiAgentMLP
 
 SCHEDULES = ("vp", "linear", "cosine")
 SAMPLERS = ("ddpm", "ddim")
@@ -205,8 +208,8 @@ class EpsNetwork(nn.Module):
 
     Diffusion-QL layout: t → sinusoidal(16) → Linear 32 → Mish → Linear 16; then
     [x_t, t_emb, obs] → ``depth`` × ``hidden`` Mish layers → A. Both MLPs are
-    :class:`~torchrl.modules.MultiAgentMLP` (``centralised=False``): per-agent parameters unless
-    ``share_params``.
+    :class:`~sdamarl.multiagent_mlp.StackedMultiAgentMLP` (TorchRL's MultiAgentMLP,
+    ``centralised=False``): per-agent parameters unless ``share_params``.
     """
 
     def __init__(
@@ -240,10 +243,10 @@ class EpsNetwork(nn.Module):
             activation_class=activation_class,
             device=device,
         )
-        self.time_mlp = MultiAgentMLP(
+        self.time_mlp = StackedMultiAgentMLP(
             n_agent_inputs=t_dim, n_agent_outputs=t_dim, depth=1, num_cells=2 * t_dim, **common
         )
-        self.mid = MultiAgentMLP(
+        self.mid = StackedMultiAgentMLP(
             n_agent_inputs=act_dim + t_dim + obs_dim,
             n_agent_outputs=act_dim,
             depth=depth,

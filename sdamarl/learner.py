@@ -137,6 +137,20 @@ class UpdateStep:
     calls: int = field(default=0, init=False)
 
 
+FUSED_ADAM_DEVICES = ("cpu", "cuda")
+
+
+def make_adam(params: Sequence[torch.Tensor], lr: float) -> torch.optim.Adam:
+    """Adam with PyTorch's fused kernel where every parameter allows it (floating point, on CPU
+    or CUDA): one kernel for all parameters instead of a Python loop of elementwise ops per
+    parameter (about 5× cheaper per step on CPU, docs/performance.md); the same update up to
+    rounding. Otherwise the default implementation."""
+    fused = bool(params) and all(
+        p.is_floating_point() and p.device.type in FUSED_ADAM_DEVICES for p in params
+    )
+    return torch.optim.Adam(params, lr=lr, fused=fused or None)
+
+
 class Learner:
     """Runs the :class:`UpdateStep` list of an algorithm (see the module docstring).
 
@@ -169,7 +183,7 @@ class Learner:
             for name, obj in step.objectives.items():
                 if name in self.optimisers:
                     raise ValueError(f"optimiser name {name!r} is used by two objectives")
-                self.optimisers[name] = torch.optim.Adam(obj.params, lr=float(obj.lr))
+                self.optimisers[name] = make_adam(obj.params, float(obj.lr))
                 for p in obj.params:
                     owner.setdefault(id(p), name)
         # which targets move after which optimiser: a target follows the optimiser of its source
@@ -236,7 +250,7 @@ class Learner:
                 for p, gp in zip(obj.params, g, strict=True):
                     p.grad = gp
                 if self.grad_clip:
-                    torch.nn.utils.clip_grad_norm_(obj.params, float(self.grad_clip))
+                    torch.nn.utils.clip_grad_norm_(obj.params, float(self.grad_clip), foreach=True)
                 opt.step()
                 opt.zero_grad(set_to_none=True)
                 for module, net in self._targets[name]:

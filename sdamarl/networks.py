@@ -1,4 +1,5 @@
-"""DDPG actors and twin centralised critics built on :class:`torchrl.modules.MultiAgentMLP`.
+"""DDPG actors and twin centralised critics built on TorchRL's ``MultiAgentMLP`` (as
+:class:`~sdamarl.multiagent_mlp.StackedMultiAgentMLP`: same parameters, cheaper forward).
 
 Key layout (one agent group ``"agents"``): observations ``("agents", "observation")``
 ``[*B, N, obs_dim]``, actions ``("agents", "action")`` ``[*B, N, act_dim]`` in [-1, 1], twin Q
@@ -13,7 +14,8 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
-from torchrl.modules import MultiAgentMLP
+
+from sdamarl.multiagent_mlp import StackedMultiAgentMLP
 
 OBS_KEY: tuple[str, str] = ("agents", "observation")
 ACTION_KEY: tuple[str, str] = ("agents", "action")
@@ -63,7 +65,7 @@ def make_ddpg_actor(
     torch.Size([5, 2, 3])
     """
     _check_sizes(n_agents=n_agents, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden, depth=depth)
-    mlp = MultiAgentMLP(
+    mlp = StackedMultiAgentMLP(
         n_agent_inputs=obs_dim,
         n_agent_outputs=act_dim,
         n_agents=n_agents,
@@ -98,7 +100,7 @@ class TwinQNet(nn.Module):
     the joint input of agent k is ordered k, k+1, ..., k−1 (cyclic) and fed to a decentralised
     MultiAgentMLP, so even shared parameters give agent-specific values (TorchRL's
     ``centralised=True, share_params=True`` returns the same Q for every agent, which cannot fit
-    per-agent rewards). ``ego_first=False`` uses MultiAgentMLP(centralised=True) as is.
+    per-agent rewards). ``ego_first=False`` uses TorchRL's centralised MultiAgentMLP as is.
     ``centralised=False``: each agent's Q sees only its own (o_k, a_k).
     """
 
@@ -134,8 +136,8 @@ class TwinQNet(nn.Module):
             activation_class=activation_class,
             device=device,
         )
-        self.q1 = MultiAgentMLP(**kwargs)
-        self.q2 = MultiAgentMLP(**kwargs) if num_q == 2 else None
+        self.q1 = StackedMultiAgentMLP(**kwargs)
+        self.q2 = StackedMultiAgentMLP(**kwargs) if num_q == 2 else None
 
     def forward(self, obs: Tensor, action: Tensor) -> Tensor:
         x = torch.cat([obs, action], dim=-1)
@@ -207,7 +209,7 @@ class StateValueNet(nn.Module):
         super().__init__()
         _check_sizes(n_agents=n_agents, obs_dim=obs_dim, hidden=hidden, depth=depth)
         self.centralised = centralised
-        self.mlp = MultiAgentMLP(
+        self.mlp = StackedMultiAgentMLP(
             n_agent_inputs=n_agents * obs_dim if centralised else obs_dim,
             n_agent_outputs=1,
             n_agents=n_agents,

@@ -12,12 +12,13 @@ from __future__ import annotations
 from omegaconf import DictConfig
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+from torchrl.modules import ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, ValueEstimators
 
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import OffPolicyAlgorithm, build_critic
 from sdamarl.algorithms.maddpg import MULTIAGENT_KEYS
+from sdamarl.multiagent_mlp import StackedMultiAgentMLP
 from sdamarl.networks import ACTION_KEY, OBS_KEY
 
 __all__ = ["MASAC", "build_stochastic_actor"]
@@ -29,7 +30,7 @@ def build_stochastic_actor(
     """Decentralised TanhNormal actors on [-1, 1]³ with the ``network`` section's sizes; the
     pre-tanh standard deviation is at least ``min_scale`` (TorchRL's default 1e-4)."""
     net = cfg.network
-    mlp = MultiAgentMLP(
+    mlp = StackedMultiAgentMLP(
         n_agent_inputs=env.obs_dim,
         n_agent_outputs=2 * 3,
         n_agents=env.n_agents,
