@@ -138,6 +138,8 @@ class UpdateStep:
 
 
 FUSED_ADAM_DEVICES = ("cpu", "cuda")
+#: ``torch.compile`` modes a learner takes; "reduce-overhead" replays CUDA graphs on a GPU
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 
 
 def make_adam(params: Sequence[torch.Tensor], lr: float) -> torch.optim.Adam:
@@ -160,6 +162,10 @@ class Learner:
         grad_clip: max gradient norm per objective (``None``/0: no clipping).
         on_priorities: ``(batch) -> None``, e.g. ``rb.update_priority``, for steps with
             ``priorities=True``.
+        compile: run each step's loss module under ``torch.compile`` (its backward compiled by
+            AOTAutograd); the same losses and parameters as eager.
+        compile_mode: ``torch.compile``'s mode, one of :data:`COMPILE_MODES`
+            ("reduce-overhead": CUDA graphs on a GPU; on CPU the same as "default").
     """
 
     def __init__(
@@ -169,7 +175,10 @@ class Learner:
         grad_clip: float | None = None,
         on_priorities: Callable[[TensorDictBase], None] | None = None,
         compile: bool = False,
+        compile_mode: str = "default",
     ) -> None:
+        if compile_mode not in COMPILE_MODES:
+            raise ValueError(f"compile_mode {compile_mode!r} is not allowed: use one of {COMPILE_MODES}")
         names = [s.name for s in steps]
         if len(set(names)) != len(names):
             raise ValueError(f"update step names must be unique, got {names}")
@@ -207,7 +216,8 @@ class Learner:
         if compile:  # several objectives back-propagate one forward (retain_graph): no donated buffers
             torch._functorch.config.donated_buffer = False
         self._forward = {
-            s.name: torch.compile(s.loss, dynamic=False) if compile else s.loss for s in self.steps
+            s.name: torch.compile(s.loss, dynamic=False, mode=compile_mode) if compile else s.loss
+            for s in self.steps
         }
 
     def losses(self) -> dict[str, LossModule]:

@@ -189,6 +189,17 @@ def test_a_baselines_step_loss_swaps_from_config():
         build_algorithm("maddpg", "algo.loss=no_such_loss")
 
 
+def test_compile_mode_reaches_torch_compile_and_a_bad_one_is_refused(monkeypatch):
+    seen = []
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: seen.append(kw) or fn)
+    algo, _ = build_algorithm("maddpg", "compile=true", "compile_mode=reduce-overhead")
+    algo.make_learner(None)
+    assert seen and all(kw["mode"] == "reduce-overhead" for kw in seen)
+    algo, _ = build_algorithm("maddpg", "compile_mode=cudagraphs")
+    with pytest.raises(ValueError, match=r"compile_mode 'cudagraphs' is not allowed.*reduce-overhead"):
+        algo.make_learner(None)
+
+
 @pytest.mark.slow  # torch.compile of the critic and actor losses: ~30 s
 def test_compiled_updates_match_eager_updates():
     """compile=true runs each step's loss under torch.compile: the same losses, the same steps."""

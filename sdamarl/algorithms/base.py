@@ -165,6 +165,7 @@ class Algorithm:
             grad_clip=a.grad_clip,
             on_priorities=None if rb is None else rb.update_priority,
             compile=bool(self.cfg.get("compile", False)),
+            compile_mode=str(self.cfg.get("compile_mode", "default")),
         )
 
     # -------------------------------------------------------------- checkpoint
