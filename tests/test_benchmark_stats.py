@@ -22,7 +22,14 @@ from sdamarl.benchmark.stats import (
     mean_sd,
     probability_of_improvement,
 )
-from sdamarl.benchmark.tables import robustness_table, study_table, to_csv, to_markdown, to_marl_eval_json
+from sdamarl.benchmark.tables import (
+    robustness_table,
+    seed_table,
+    study_table,
+    to_csv,
+    to_markdown,
+    to_marl_eval_json,
+)
 
 REPS = 200
 
@@ -416,6 +423,17 @@ def test_robustness_table(main_data):
     assert robustness_table(empty) == "_No robustness results yet._\n"
 
 
+def test_seed_table_lists_every_seed(main_data):
+    md = seed_table(main_data, "main", "tracking_accuracy")
+    lines = md.splitlines()
+    assert lines[0] == "### Per-seed scores: `tracking_accuracy` (%)"
+    assert lines[2] == "| Algorithm | 2v1 seed 0 | 2v1 seed 1 | 2v1 seed 2 | 2v1 seed 3 | 2v1 seed 4 |"
+    assert "| SDA-MARL | 70.00 | 72.00 | 74.00 | 76.00 | 78.00 |" in lines
+    assert "| MASAC | 10.00 | · | · | · | · |" in lines  # seed 1 pending, seed 2 failed, 3-4 absent
+    with pytest.raises(ValueError, match="unknown study 'nope'"):
+        seed_table(main_data, "nope", "tracking_accuracy")
+
+
 def test_write_results_md(main_data, tmp_path):
     path = write_results_md(
         main_data,
@@ -433,7 +451,7 @@ def test_write_results_md(main_data, tmp_path):
     )
     assert "Figure: [C1](figures/c1.png)" in text and "![convergence](figures/convergence.png)" in text
     assert "Statistical Precipice" in text and "### Table 5 — Path length comparison" in text
-    assert "## Robustness" in text
+    assert "## Robustness" in text and "### Per-seed scores: `tracking_accuracy` (%)" in text
 
 
 def test_load_benchmark_folder(tmp_path):

@@ -29,7 +29,14 @@ from typing import Any
 
 from sdamarl.benchmark.records import BenchmarkData, CellRecord
 from sdamarl.benchmark.stats import HIGHER_IS_BETTER, frames_to_threshold, probability_of_improvement
-from sdamarl.benchmark.tables import TABLE_METRICS, format_value, robustness_table, study_table, to_markdown
+from sdamarl.benchmark.tables import (
+    TABLE_METRICS,
+    format_value,
+    robustness_table,
+    seed_table,
+    study_table,
+    to_markdown,
+)
 
 __all__ = [
     "C4_EXPERT_FRACTION",
@@ -490,10 +497,12 @@ def write_results_md(
     if "main" in data.studies:
         lines += ["## Main study (Tables 2–5)", ""]
         lines += [to_markdown(study_table(data, "main", TABLE_METRICS, reps=reps, seed=seed)), ""]
+        lines += [seed_table(data, "main", "tracking_accuracy"), ""]
     for study in ("diffusion_steps", "ablation"):
         if study in data.studies:
             rows = study_table(data, study, ("episode_reward", "tracking_accuracy"), reps=reps, seed=seed)
             lines += [f"## Study `{study}`", "", to_markdown(rows), ""]
+            lines += [seed_table(data, study, "episode_reward"), ""]
     lines += ["## Robustness", "", robustness_table(data)]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines).rstrip() + "\n")

@@ -255,6 +255,34 @@ def to_markdown(
     return "\n\n".join(out) + "\n"
 
 
+def seed_table(data: BenchmarkData, study: str, metric: str, heading: str = "###") -> str:
+    """Every seed's score of ``metric`` (the mean of its last evaluations), one row per group of
+    ``study`` in the tables' order and one column per seed and scenario: the numbers behind each
+    mean ± SD. Unfinished seeds print "·"."""
+    if study not in data.studies:
+        raise ValueError(f"unknown study {study!r}; allowed: {sorted(data.studies)}")
+    _check_metrics([metric])
+    scenarios = data.study_scenarios(study)
+    groups = data.studies[study]
+    paper = [g for g in PAPER_GROUPS if g in groups] if study == "main" else []
+    order = paper + [g for g in groups if g not in paper]
+    unit = " (%)" if metric in PERCENT_METRICS else ""
+    header = ["Algorithm"] + [f"{sc} seed {k}" for sc in scenarios for k in data.seeds]
+    lines = [
+        f"{heading} Per-seed scores: `{metric}`{unit}",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + " --- |" * len(header),
+    ]
+    for group in order:
+        cells = [data.label(group)]
+        for sc in scenarios:
+            done = {r.seed: r.score(metric) for r in data.cells(group, sc)}
+            cells += [format_value(done[k], metric) if k in done else "·" for k in data.seeds]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _notes(mrows: list[dict[str, Any]]) -> list[str]:
     notes = []
     unfinished = [
