@@ -146,9 +146,15 @@ def make_adam(params: Sequence[torch.Tensor], lr: float) -> torch.optim.Adam:
     """Adam with PyTorch's fused kernel where every parameter allows it (floating point, on CPU
     or CUDA): one kernel for all parameters instead of a Python loop of elementwise ops per
     parameter (about 5× cheaper per step on CPU, docs/performance.md); the same update up to
-    rounding. Otherwise the default implementation."""
+    rounding. Otherwise the default implementation.
+
+    The fused CPU kernel reads a gradient as if it had its parameter's memory layout: a gradient
+    with other strides (``torch.autograd.grad`` of a weight used transposed, as in
+    :class:`~sdamarl.multiagent_mlp.StackedMultiAgentMLP`) must be made contiguous first, which
+    :meth:`Learner.update` does; ``loss.backward()`` already lays gradients out like their
+    parameters."""
     fused = bool(params) and all(
-        p.is_floating_point() and p.device.type in FUSED_ADAM_DEVICES for p in params
+        p.is_floating_point() and p.is_contiguous() and p.device.type in FUSED_ADAM_DEVICES for p in params
     )
     return torch.optim.Adam(params, lr=lr, fused=fused or None)
 
@@ -257,8 +263,8 @@ class Learner:
                 grads.append(g)
             for (name, obj), g in zip(due, grads, strict=True):  # then the optimiser steps
                 opt = self.optimisers[name]
-                for p, gp in zip(obj.params, g, strict=True):
-                    p.grad = gp
+                for p, gp in zip(obj.params, g, strict=True):  # in the parameter's layout (fused
+                    p.grad = gp if gp is None or gp.stride() == p.stride() else gp.contiguous()  # Adam)
                 if self.grad_clip:
                     torch.nn.utils.clip_grad_norm_(obj.params, float(self.grad_clip), foreach=True)
                 opt.step()

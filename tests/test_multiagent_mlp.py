@@ -107,3 +107,38 @@ def test_make_adam_is_fused_and_equals_the_loop_adam():
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
     # a parameter the fused kernel cannot take (integer): the default implementation
     assert make_adam([torch.zeros(2, dtype=torch.long)], 1e-3).defaults["fused"] is None
+
+
+def test_learner_fused_adam_on_non_contiguous_gradients_equals_the_loop_adam():
+    """The stacked networks' weight gradients (``autograd.grad`` of a weight used transposed) are
+    not laid out like their parameters; the fused CPU kernel would misread them. The learner
+    hands them over contiguous: its updates equal the loop Adam's."""
+    from torchrl.objectives import LossModule
+
+    from sdamarl.learner import Learner, Objective, UpdateStep
+
+    class Square(LossModule):
+        def __init__(self, net):
+            super().__init__()
+            self.net = net
+
+        def forward(self, td):
+            return TensorDict({"loss_sq": self.net(td["x"]).square().mean()}, [])
+
+    def run(loop: bool) -> list[torch.Tensor]:
+        _, net = _pair(False, False)
+        params = list(net.parameters())
+        step = UpdateStep("fit", Square(net), {"net": Objective(params, 1e-2)}, batch="b")
+        learner = Learner([step], tau=0.0)
+        if loop:
+            learner.optimisers["net"] = torch.optim.Adam(params, lr=1e-2, foreach=False)
+        torch.manual_seed(1)
+        xs = [torch.randn(8, 3, 5) for _ in range(5)]
+        grads = torch.autograd.grad(net(xs[0]).square().mean(), params)
+        assert any(not g.is_contiguous() for g in grads)  # what the test is about
+        for x in xs:
+            learner.update({"b": lambda x=x: TensorDict({"x": x}, [8])})
+        return [p.detach().clone() for p in params]
+
+    for a, b in zip(run(loop=False), run(loop=True), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
