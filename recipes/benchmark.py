@@ -133,14 +133,27 @@ def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
     local = {k: f"figures/{Path(v).name}" for k, v in made.items()}
     claims.write_results_md(data, out / "results.md", figures=local, command=command)
     if cfg.publish:
-        docs_fig = REPO / "docs" / "figures" / "benchmark"
-        docs_fig.mkdir(parents=True, exist_ok=True)
-        for path in made.values():
-            shutil.copy(path, docs_fig / Path(path).name)
-        rel = {k: f"figures/benchmark/{Path(v).name}" for k, v in made.items()}
-        claims.write_results_md(data, REPO / "docs" / "results.md", figures=rel, command=command)
+        publish(data, made, REPO / "docs", command)
     print(f"results: {out / 'results.md'}")
     return out / "results.md"
+
+
+def publish(data, made: dict[str, str], docs: Path, command: str) -> Path:
+    """``docs/results.md`` and ``docs/figures/benchmark/``: this report's figures copied there, and
+    the figures of an earlier report that this one did not make removed (the folder is the
+    benchmark's own), so that the docs show one report."""
+    from sdamarl.benchmark import claims
+
+    docs_fig = docs / "figures" / "benchmark"
+    docs_fig.mkdir(parents=True, exist_ok=True)
+    names = {Path(path).name for path in made.values()}
+    for stale in docs_fig.glob("*.png"):
+        if stale.name not in names:
+            stale.unlink()
+    for path in made.values():
+        shutil.copy(path, docs_fig / Path(path).name)
+    rel = {k: f"figures/benchmark/{Path(v).name}" for k, v in made.items()}
+    return claims.write_results_md(data, docs / "results.md", figures=rel, command=command)
 
 
 def main(argv: list[str]) -> None:
