@@ -5,8 +5,8 @@ stacked parameters into an empty network (``TensorDict.to_module``) on every cal
 networks of this project (2–8 agents, 128–256 units) that bookkeeping costs more than the matrix
 products (docs/performance.md). :class:`StackedMultiAgentMLP` keeps TorchRL's class, parameters,
 ``state_dict`` and checks, and computes the same function layer by layer on the stacked
-parameters: one batched product per layer (``einsum`` over the agent axis) for unshared networks,
-one ``linear`` for shared ones. Networks whose layers are not ``Linear`` + parameter-free
+parameters: one batched product per layer (``baddbmm`` with the agents as its batch) for unshared
+networks, one ``linear`` for shared ones. Networks whose layers are not ``Linear`` + parameter-free
 activations (or an export trace) take TorchRL's own forward.
 """
 
