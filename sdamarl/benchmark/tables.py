@@ -263,9 +263,7 @@ def seed_table(data: BenchmarkData, study: str, metric: str, heading: str = "###
         raise ValueError(f"unknown study {study!r}; allowed: {sorted(data.studies)}")
     _check_metrics([metric])
     scenarios = data.study_scenarios(study)
-    groups = data.studies[study]
-    paper = [g for g in PAPER_GROUPS if g in groups] if study == "main" else []
-    order = paper + [g for g in groups if g not in paper]
+    order = _row_order([{"group": g, "kind": "trained"} for g in data.studies[study]])
     unit = " (%)" if metric in PERCENT_METRICS else ""
     header = ["Algorithm"] + [f"{sc} seed {k}" for sc in scenarios for k in data.seeds]
     lines = [
