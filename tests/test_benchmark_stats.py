@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdamarl.benchmark.claims import evaluate_claims, overall_verdict, shape_verdict, write_results_md
+from sdamarl.benchmark.claims import (
+    evaluate_claims,
+    floor_scenarios,
+    learning_floor,
+    overall_verdict,
+    shape_verdict,
+    write_results_md,
+)
 from sdamarl.benchmark.paper_numbers import PAPER_GROUPS, PAPER_SCENARIOS, PAPER_TABLE_INFO, PAPER_TABLES
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, GroupSpec, load_benchmark
 from sdamarl.benchmark.stats import (
@@ -452,6 +459,49 @@ def test_write_results_md(main_data, tmp_path):
     assert "Figure: [C1](figures/c1.png)" in text and "![convergence](figures/convergence.png)" in text
     assert "Statistical Precipice" in text and "### Table 5 — Path length comparison" in text
     assert "## Robustness" in text and "### Per-seed scores: `tracking_accuracy` (%)" in text
+
+
+def _floor_data(matd3_4v2: float) -> BenchmarkData:
+    """2v1: everyone learns; 4v2 (expert 80 %, floor 8 %): SDA-MARL 0.5-0.7 %, MADDPG just above the
+    floor on average (9 %), MATD3 at ``matd3_4v2``."""
+    acc = {
+        ("2v1", "sdamarl"): [0.5, 0.6, 0.7], ("2v1", "maddpg"): [0.4, 0.5, 0.6], ("2v1", "matd3"): [0.3] * 3,
+        ("4v2", "sdamarl"): [0.005, 0.006, 0.007], ("4v2", "maddpg"): [0.07, 0.09, 0.11],
+        ("4v2", "matd3"): [matd3_4v2] * 3,
+    }  # fmt: skip
+    records = [
+        _cell(g, sc, s, _scores(a), _curve(None)) for (sc, g), v in acc.items() for s, a in enumerate(v)
+    ]
+    refs = {sc: {"expert": _scores(0.8)} for sc in ("2v1", "4v2")}
+    groups = {"sdamarl": {}, "maddpg": {}, "matd3": {}}
+    return _data(records, {"main": list(groups)}, groups, ("2v1", "4v2"), refs)
+
+
+def test_learning_floor_flags_rows_and_scenarios(tmp_path):
+    data = _floor_data(matd3_4v2=0.02)
+    assert learning_floor(data, "4v2") == pytest.approx(0.08) and learning_floor(data, "6v2") is None
+    c1 = next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C1")
+    flags = {(r["scenario"], r["comparison"]): r["floor"] for r in c1.evidence}
+    # one side above the floor (MADDPG's 7-11 %, mean 9 %) is enough to unflag a row
+    assert flags == {("2v1", "MADDPG"): False, ("2v1", "MATD3"): False, ("4v2", "MADDPG"): False,
+                     ("4v2", "MATD3"): True}  # fmt: skip
+    row = next(r for r in c1.evidence if r["scenario"] == "4v2" and r["comparison"] == "MATD3")
+    assert row["detail"] == "all below the learning floor (8.0 %)"
+    assert row["verdict"] == "refuted"  # the verdict stands; the flag says what it is about
+    assert any(n.startswith("1 of 4 rows (4v2)") for n in c1.notes)
+    assert floor_scenarios(data) == {}  # MADDPG reaches the floor on 4v2
+    text = write_results_md(data, tmp_path / "a.md", reps=REPS).read_text()
+    assert "Learning floor not reached" not in text
+    # nobody reaches it on 4v2: the scenario is named, with its best group
+    data = _floor_data(matd3_4v2=0.05)
+    data.records = [r for r in data.records if not (r.group == "maddpg" and r.scenario == "4v2")]
+    data.records += [_cell("maddpg", "4v2", s, _scores(0.06), _curve(None)) for s in range(3)]
+    found = floor_scenarios(data)
+    assert list(found) == ["4v2"] and found["4v2"]["best_group"] == "maddpg"
+    assert found["4v2"]["best"] == pytest.approx(0.06) and found["4v2"]["expert"] == pytest.approx(0.8)
+    text = write_results_md(data, tmp_path / "b.md", reps=REPS).read_text()
+    assert "**Learning floor not reached on 4v2**" in text and "the best is MADDPG at 6.00 %" in text
+    assert "| C1 | " in text and text.split("| C1 | ")[1].split("\n")[0].endswith("| 2 |")
 
 
 def test_load_benchmark_folder(tmp_path):

@@ -40,10 +40,13 @@ from sdamarl.benchmark.tables import (
 
 __all__ = [
     "C4_EXPERT_FRACTION",
+    "FLOOR_EXPERT_FRACTION",
     "MIN_SEEDS",
     "OVERALL_RULE",
     "Claim",
     "evaluate_claims",
+    "floor_scenarios",
+    "learning_floor",
     "overall_verdict",
     "pair_verdict",
     "wall_per_frame",
@@ -55,6 +58,9 @@ VERDICTS = ("supported", "refuted", "inconclusive", "no data")
 MIN_SEEDS = 3
 #: C4's accuracy threshold: this fraction of the scripted expert's accuracy on the scenario
 C4_EXPERT_FRACTION = 0.5
+#: the learning floor: below this fraction of the scripted expert's accuracy a policy has not learned
+#: the scenario, and a comparison of two such policies is about untrained behaviour
+FLOOR_EXPERT_FRACTION = 0.1
 OVERALL_RULE = (
     "refuted if any pair is refuted; supported if every pair is supported; no data if no pair has "
     f"{MIN_SEEDS}+ finished seeds on both sides; inconclusive otherwise"
@@ -160,6 +166,50 @@ def _configured(data: BenchmarkData, groups: Sequence[str], scenario: str) -> bo
     return all(data.cells(g, scenario, done_only=False) for g in groups)
 
 
+def learning_floor(data: BenchmarkData, scenario: str) -> float | None:
+    """The learning floor on ``scenario``: :data:`FLOOR_EXPERT_FRACTION` × the expert's accuracy
+    (None without an expert reference)."""
+    expert = data.references.get(scenario, {}).get("expert") or {}
+    acc = expert.get("tracking_accuracy")
+    return None if acc is None or math.isnan(float(acc)) else FLOOR_EXPERT_FRACTION * float(acc)
+
+
+def _mean_accuracy(data: BenchmarkData, group: str, scenario: str) -> float | None:
+    values = _finite_scores(data, group, scenario, "tracking_accuracy")
+    return statistics.fmean(values) if values else None
+
+
+def _mark_floor(data: BenchmarkData, row: dict[str, Any], groups: Sequence[str], scenario: str) -> dict:
+    """Flag ``row`` (``row["floor"]``) when every one of ``groups`` has a mean tracking accuracy
+    below the learning floor on ``scenario``; its detail says so."""
+    floor = learning_floor(data, scenario)
+    means = [_mean_accuracy(data, g, scenario) for g in groups]
+    row["floor"] = floor is not None and all(m is not None and m < floor for m in means)
+    if row["floor"]:
+        note = f"all below the learning floor ({100 * floor:.1f} %)"
+        row["detail"] = f"{row['detail']}; {note}" if row.get("detail") else note
+    return row
+
+
+def floor_scenarios(data: BenchmarkData) -> dict[str, dict[str, Any]]:
+    """The scenarios where no finished group of any study reaches the learning floor:
+    ``{scenario: {"floor", "expert", "best_group", "best"}}`` (best = the highest mean accuracy)."""
+    out = {}
+    for sc in dict.fromkeys(s for st in data.studies for s in data.study_scenarios(st)):
+        floor = learning_floor(data, sc)
+        groups = dict.fromkeys(
+            g for st in data.studies if sc in data.study_scenarios(st) for g in data.studies[st]
+        )
+        means = {g: m for g in groups if (m := _mean_accuracy(data, g, sc)) is not None}
+        if floor is None or not means:
+            continue
+        best = max(means, key=means.get)
+        if means[best] < floor:
+            expert = floor / FLOOR_EXPERT_FRACTION
+            out[sc] = {"floor": floor, "expert": expert, "best_group": best, "best": means[best]}
+    return out
+
+
 def _missing_study(claim_id: str, statement: str, study: str) -> Claim:
     return Claim(claim_id, statement, "no data", notes=[f"The benchmark has no `{study}` study."])
 
@@ -176,7 +226,8 @@ def _beats_baselines(
         for b in baselines:
             if _configured(data, (first, b), sc):
                 xs, ys = _finite_scores(data, first, sc, metric), _finite_scores(data, b, sc, metric)
-                rows.append(_compare(sc, data.label(b), xs, ys, HIGHER_IS_BETTER[metric], metric, reps, seed))
+                row = _compare(sc, data.label(b), xs, ys, HIGHER_IS_BETTER[metric], metric, reps, seed)
+                rows.append(_mark_floor(data, row, (first, b), sc))
     better = "higher" if HIGHER_IS_BETTER[metric] else "lower"
     notes = [f"Metric `{metric}` ({better} is better); P = P({data.label(first)} better than the baseline)."]
     return Claim(
@@ -217,7 +268,7 @@ def _converges_faster(data: BenchmarkData, statement: str, reps: int, seed: int)
             xs, ys = _frames(data.cells(first, sc), thr), _frames(data.cells(b, sc), thr)
             row = _compare(sc, data.label(b), xs, ys, False, None, reps, seed)
             row["detail"] = f"threshold {100 * thr:.1f} %"
-            rows.append(row)
+            rows.append(_mark_floor(data, row, (first, b), sc))
     notes.insert(
         0,
         f"Frames to the first evaluation with tracking accuracy ≥ {C4_EXPERT_FRACTION:g} × the scripted "
@@ -315,11 +366,11 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
                     )
                     if row["verdict"] in ("supported", "refuted", "inconclusive"):  # similar = CI holds 0.5
                         row["verdict"] = "supported" if row["low"] <= 0.5 <= row["high"] else "refuted"
-                    similar.append(row)
+                    similar.append(_mark_floor(data, row, (groups[a], groups[b]), sc))
         sub, subnames = [groups[i] for i in present], [names[i] for i in present]
         thr = c4_threshold(data, sc)
         frames = [_frames(data.cells(g, sc), thr) if thr is not None else [] for g in sub]
-        speed.append(_shape_row(sc, "b", subnames, frames, reps, seed))
+        speed.append(_mark_floor(data, _shape_row(sc, "b", subnames, frames, reps, seed), sub, sc))
         walls = [
             [w for c in data.cells(g, sc) if (w := wall_per_frame(c, data.total_frames)) is not None]
             for g in sub
@@ -354,7 +405,8 @@ def _ablation(data: BenchmarkData, statement: str, reps: int, seed: int) -> Clai
             if _configured(data, (full, v), sc):
                 xs = _finite_scores(data, full, sc, "episode_reward")
                 ys = _finite_scores(data, v, sc, "episode_reward")
-                vrows.append(_compare(sc, data.label(v), xs, ys, True, "episode_reward", reps, seed))
+                row = _compare(sc, data.label(v), xs, ys, True, "episode_reward", reps, seed)
+                vrows.append(_mark_floor(data, row, (full, v), sc))
         rows += vrows
         notes.append(f"{data.label(v)}: {overall_verdict([r['verdict'] for r in vrows])}.")
     notes.insert(0, f"Final `episode_reward`; P = P({data.label(full)} better than the ablated variant).")
@@ -378,7 +430,7 @@ STATEMENTS = {
 
 def evaluate_claims(data: BenchmarkData, reps: int = 2000, seed: int = 0) -> list[Claim]:
     """C1–C6 of the paper's §6.2 on ``data`` (see the module docstring for the verdict rules)."""
-    return [
+    claims = [
         _beats_baselines(data, "C1", STATEMENTS["C1"], "tracking_accuracy", reps, seed),
         _beats_baselines(data, "C2", STATEMENTS["C2"], "velocity_difference_tracking_mean", reps, seed),
         _beats_baselines(data, "C3", STATEMENTS["C3"], "team_path_length_radii", reps, seed),
@@ -386,6 +438,17 @@ def evaluate_claims(data: BenchmarkData, reps: int = 2000, seed: int = 0) -> lis
         _diffusion_steps(data, STATEMENTS["C5"], reps, seed),
         _ablation(data, STATEMENTS["C6"], reps, seed),
     ]
+    for c in claims:
+        low = [r for r in c.evidence if r.get("floor")]
+        if low:
+            where = ", ".join(dict.fromkeys(r["scenario"] for r in low))
+            c.notes.append(
+                f"{len(low)} of {len(c.evidence)} rows ({where}) compare groups that are all below the "
+                f"learning floor ({FLOOR_EXPERT_FRACTION:g} × the scripted expert's tracking accuracy): "
+                "neither side has learned the task at this budget, so those verdicts describe untrained "
+                "behaviour, not the algorithms' ability."
+            )
+    return claims
 
 
 # ------------------------------------------------------------------------------------- results.md
@@ -440,6 +503,22 @@ def _display_path(path: Path) -> str:
         return Path(path).name
 
 
+def _floor_lines(data: BenchmarkData) -> list[str]:
+    """A warning per scenario where no group reaches the learning floor (:func:`floor_scenarios`)."""
+    lines = []
+    for sc, f in floor_scenarios(data).items():
+        lines.append(
+            f"- **Learning floor not reached on {sc}**: no group reaches {FLOOR_EXPERT_FRACTION:g} × the "
+            f"scripted expert's tracking accuracy ({100 * f['floor']:.1f} % of its "
+            f"{100 * f['expert']:.1f} %) "
+            f"within {data.total_frames:,} frames; the best is {data.label(f['best_group'])} at "
+            f"{100 * f['best']:.2f} %. Every comparison on {sc} is between policies that have not "
+            "learned the task: its verdicts say nothing about the algorithms there. A larger "
+            "`total_frames` (in a new benchmark folder, `out=...`) is needed to test the claims on it."
+        )
+    return lines
+
+
 def write_results_md(
     data: BenchmarkData,
     path: str | Path,
@@ -472,16 +551,19 @@ def write_results_md(
         f"{status.count('failed')} failed (of {len(status)}); reference rows for "
         f"{', '.join(sorted(data.references)) or 'no scenario'}.",
         f"- Bootstrap: {reps} replicates, seed {seed}, 95 % intervals.",
+        *_floor_lines(data),
         "",
         "## Summary",
         "",
-        "| claim | the paper says | verdict | pairs supported / refuted / inconclusive / no data |",
-        "| --- | --- | --- | --- |",
+        "| claim | the paper says | verdict | pairs supported / refuted / inconclusive / no data | "
+        "at the learning floor |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for c in claims:
         k = c.counts()
         lines.append(
-            f"| {c.id} | {c.statement} | **{c.verdict}** | {' / '.join(str(k[v]) for v in VERDICTS)} |"
+            f"| {c.id} | {c.statement} | **{c.verdict}** | {' / '.join(str(k[v]) for v in VERDICTS)} | "
+            f"{sum(bool(r.get('floor')) for r in c.evidence)} |"
         )
     lines += ["", f"Overall rule for every claim: {OVERALL_RULE} (C5: see its section).", ""]
     lines += ["## How to read", "", HOW_TO_READ, ""]
