@@ -168,6 +168,19 @@ def test_benchmark_figures_are_written(bench, tmp_path):
         ablation_figure(bench, tmp_path / "x.png", metric="nope")
 
 
+def test_diffusion_steps_figure_draws_accuracy_and_return(bench, tmp_path):
+    """Fig. 4: the issue's accuracy and the paper's average return, a panel each, plus the cost bars."""
+    both = diffusion_steps_figure(bench, tmp_path / "both.png", reps=50)
+    one = diffusion_steps_figure(bench, tmp_path / "one.png", metrics="episode_reward", reps=50)
+    h_both, w_both = matplotlib.image.imread(both).shape[:2]
+    h_one, w_one = matplotlib.image.imread(one).shape[:2]
+    assert h_both == h_one and w_both > 1.3 * w_one  # one more curve panel per scenario row
+    with pytest.raises(ValueError, match="metrics is empty"):
+        diffusion_steps_figure(bench, tmp_path / "x.png", metrics=[])
+    with pytest.raises(ValueError, match="unknown metric 'nope'"):
+        diffusion_steps_figure(bench, tmp_path / "x.png", metrics=("tracking_accuracy", "nope"))
+
+
 def test_make_all_figures_skips_absent_and_unfinished_studies(bench, tmp_path, capsys):
     # no ablation study, and a diffusion study whose cells are all unfinished
     unfinished = [

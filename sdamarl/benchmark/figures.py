@@ -6,7 +6,7 @@
 - :func:`convergence_figure` (Fig. 6): evaluation metric against frames, one panel per scenario,
   every group of a study as mean line + 95 % percentile-bootstrap CI band over seeds, the scripted
   expert and random policy as dashed lines.
-- :func:`diffusion_steps_figure` (Fig. 4): the metric against frames per diffusion step count T, and
+- :func:`diffusion_steps_figure` (Fig. 4): the metrics against frames per diffusion step count T, and
   the wall time per frame per T.
 - :func:`ablation_figure` (Fig. 5): curves of the full model and each ablation, and the final score
   (mean of the last 3 evaluations) per group as bars with SD error bars.
@@ -172,33 +172,40 @@ def diffusion_steps_figure(
     data: BenchmarkData,
     path: str | Path,
     study: str = "diffusion_steps",
-    metric: str = "episode_reward",
+    metrics: str | Sequence[str] = ("tracking_accuracy", "episode_reward"),
     scenarios: Sequence[str] | None = None,
     reps: int = 2000,
 ) -> Path:
-    """Fig. 4: per scenario (a row), ``metric`` against frames per diffusion step count T (mean +
-    95 % bootstrap CI band), and the wall time per frame per T (mean ± SD over seeds,
-    :func:`ms_per_frame`). T is ``GroupSpec.params["diffusion_steps"]`` (5 when absent).
+    """Fig. 4: per scenario (a row), each of ``metrics`` against frames per diffusion step count T
+    (a panel each, mean + 95 % bootstrap CI band: tracking accuracy, and the paper's "average
+    return"), and the wall time per frame per T (mean ± SD over seeds, :func:`ms_per_frame`). T is
+    ``GroupSpec.params["diffusion_steps"]`` (5 when absent).
 
         diffusion_steps_figure(data, "figures/diffusion_steps.png")
     """
+    metrics = [metrics] if isinstance(metrics, str) else list(metrics)
+    if not metrics:
+        raise ValueError("metrics is empty; give at least one curve metric, e.g. 'tracking_accuracy'")
     groups = _study_groups(data, study)
     scenarios = _scenarios(data, groups, scenarios)
     steps = {g: int(data.groups[g].params.get("diffusion_steps", 5)) for g in groups}
     labels = {g: f"T = {steps[g]}" for g in groups}
     fig, axes = plt.subplots(
         len(scenarios),
-        2,
-        figsize=(11, 3.8 * len(scenarios)),
+        len(metrics) + 1,
+        figsize=(5.5 * len(metrics) + 3.5, 3.8 * len(scenarios)),
         squeeze=False,
-        width_ratios=(2, 1),
+        width_ratios=(2,) * len(metrics) + (1,),
         layout="constrained",
     )
     scale, unit = _frames_unit(data)
     counts = []
-    for (left, right), scenario in zip(axes, scenarios):
-        counts += _draw_groups(left, data, groups, scenario, metric, scale, reps, labels)
-        _style(left, f"{scenario}: {_metric_name(metric)}", unit, metric)
+    for row, scenario in zip(axes, scenarios):
+        for left, metric in zip(row[:-1], metrics):
+            drawn = _draw_groups(left, data, groups, scenario, metric, scale, reps, labels)
+            counts += drawn if metric == metrics[0] else []
+            _style(left, f"{scenario}: {_metric_name(metric)}", unit, metric)
+        right = row[-1]
         for i, g in enumerate(groups):
             times = [ms_per_frame(r, data.total_frames) for r in data.cells(g, scenario)]
             times = np.array([t for t in times if t is not None])
