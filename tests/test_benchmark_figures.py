@@ -181,6 +181,21 @@ def test_diffusion_steps_figure_draws_accuracy_and_return(bench, tmp_path):
         diffusion_steps_figure(bench, tmp_path / "x.png", metrics=("tracking_accuracy", "nope"))
 
 
+def test_study_figures_draw_their_own_scenarios(bench, tmp_path):
+    """SDA-MARL is in every study, so it has cells on every scenario; the sweep (on 2v1 here) and
+    the ablation (on 4v2) draw only their own: one row / one column instead of two."""
+    own = dataclasses.replace(bench, scenarios_of={"diffusion_steps": ["2v1"], "ablation": ["4v2"]})
+    tall = matplotlib.image.imread(diffusion_steps_figure(bench, tmp_path / "d2.png", reps=50))
+    short = matplotlib.image.imread(diffusion_steps_figure(own, tmp_path / "d1.png", reps=50))
+    assert short.shape[0] < 0.7 * tall.shape[0] and short.shape[1] == tall.shape[1]
+    wide = matplotlib.image.imread(ablation_figure(bench, tmp_path / "a2.png", reps=50))
+    narrow = matplotlib.image.imread(ablation_figure(own, tmp_path / "a1.png", reps=50))
+    assert narrow.shape[1] < 0.8 * wide.shape[1]
+    # an explicit choice still wins
+    chosen = diffusion_steps_figure(own, tmp_path / "d3.png", scenarios=["2v1", "4v2"], reps=50)
+    assert matplotlib.image.imread(chosen).shape == tall.shape
+
+
 def test_make_all_figures_skips_absent_and_unfinished_studies(bench, tmp_path, capsys):
     # no ablation study, and a diffusion study whose cells are all unfinished
     unfinished = [

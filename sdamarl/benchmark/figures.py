@@ -146,7 +146,7 @@ def convergence_figure(
         convergence_figure(data, "figures/convergence.png", scenarios=["2v1", "4v2"])
     """
     groups = _study_groups(data, study)
-    scenarios = _scenarios(data, groups, scenarios)
+    scenarios = _scenarios(data, study, groups, scenarios)
     ncols = min(2, len(scenarios))
     nrows = math.ceil(len(scenarios) / ncols)
     fig, axes = plt.subplots(
@@ -187,7 +187,7 @@ def diffusion_steps_figure(
     if not metrics:
         raise ValueError("metrics is empty; give at least one curve metric, e.g. 'tracking_accuracy'")
     groups = _study_groups(data, study)
-    scenarios = _scenarios(data, groups, scenarios)
+    scenarios = _scenarios(data, study, groups, scenarios)
     steps = {g: int(data.groups[g].params.get("diffusion_steps", 5)) for g in groups}
     labels = {g: f"T = {steps[g]}" for g in groups}
     fig, axes = plt.subplots(
@@ -238,7 +238,7 @@ def ablation_figure(
         ablation_figure(data, "figures/ablation.png", scenarios=["4v2", "8v3"])
     """
     groups = _study_groups(data, study)
-    scenarios = _scenarios(data, groups, scenarios)
+    scenarios = _scenarios(data, study, groups, scenarios)
     fig, axes = plt.subplots(
         2,
         len(scenarios),
@@ -439,10 +439,14 @@ def _finished(data: BenchmarkData, groups: Sequence[str]) -> bool:
     return any(r.done for r in data.records if r.group in groups)
 
 
-def _scenarios(data: BenchmarkData, groups: list[str], scenarios: Sequence[str] | None) -> list[str]:
+def _scenarios(
+    data: BenchmarkData, study: str, groups: list[str], scenarios: Sequence[str] | None
+) -> list[str]:
+    """``scenarios``, checked; by default the study's own scenarios with a finished cell (a group
+    shared with another study, the main model, also has cells on that study's scenarios)."""
     known = list(dict.fromkeys([*data.scenarios, *(r.scenario for r in data.records)]))
     if scenarios is None:
-        return [s for s in known if any(data.cells(g, s) for g in groups)]
+        return [s for s in data.study_scenarios(study) if any(data.cells(g, s) for g in groups)]
     bad = [s for s in scenarios if s not in known]
     if bad or not scenarios:
         raise ValueError(f"bad scenarios {list(scenarios)!r}; allowed: a non-empty subset of {known}")
