@@ -166,12 +166,18 @@ def _configured(data: BenchmarkData, groups: Sequence[str], scenario: str) -> bo
     return all(data.cells(g, scenario, done_only=False) for g in groups)
 
 
+def expert_accuracy(data: BenchmarkData, scenario: str) -> float | None:
+    """The scripted expert's tracking accuracy on ``scenario`` (``reference/``), None if unknown."""
+    expert = data.references.get(scenario, {}).get("expert") or {}
+    acc = expert.get("tracking_accuracy")
+    return None if acc is None or math.isnan(float(acc)) else float(acc)
+
+
 def learning_floor(data: BenchmarkData, scenario: str) -> float | None:
     """The learning floor on ``scenario``: :data:`FLOOR_EXPERT_FRACTION` × the expert's accuracy
     (None without an expert reference)."""
-    expert = data.references.get(scenario, {}).get("expert") or {}
-    acc = expert.get("tracking_accuracy")
-    return None if acc is None or math.isnan(float(acc)) else FLOOR_EXPERT_FRACTION * float(acc)
+    acc = expert_accuracy(data, scenario)
+    return None if acc is None else FLOOR_EXPERT_FRACTION * acc
 
 
 def _mean_accuracy(data: BenchmarkData, group: str, scenario: str) -> float | None:
@@ -205,7 +211,7 @@ def floor_scenarios(data: BenchmarkData) -> dict[str, dict[str, Any]]:
             continue
         best = max(means, key=means.get)
         if means[best] < floor:
-            expert = floor / FLOOR_EXPERT_FRACTION
+            expert = expert_accuracy(data, sc)
             out[sc] = {"floor": floor, "expert": expert, "best_group": best, "best": means[best]}
     return out
 
@@ -240,9 +246,8 @@ def _beats_baselines(
 
 def c4_threshold(data: BenchmarkData, scenario: str) -> float | None:
     """C4's accuracy threshold on ``scenario``: :data:`C4_EXPERT_FRACTION` × the expert's accuracy."""
-    expert = data.references.get(scenario, {}).get("expert") or {}
-    acc = expert.get("tracking_accuracy")
-    return None if acc is None or math.isnan(float(acc)) else C4_EXPERT_FRACTION * float(acc)
+    acc = expert_accuracy(data, scenario)
+    return None if acc is None else C4_EXPERT_FRACTION * acc
 
 
 def _frames(cells: Sequence[CellRecord], threshold: float) -> list[float]:
