@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sdamarl.benchmark.claims import (
+    c5_threshold,
     evaluate_claims,
     floor_scenarios,
     learning_floor,
@@ -220,11 +221,14 @@ def _scores(acc, vdiff=0.2, path=3.0, reward=0.0):
 
 
 def _curve(frames_at_threshold: float | None, acc: float = 0.5, wall_per_frame: float = 1e-3):
-    """Accuracy 0 until ``frames_at_threshold`` (None: never), ``acc`` from there; 1000-frame evaluations."""
+    """Accuracy 0 (return -100) until ``frames_at_threshold`` (None: never), ``acc`` (return 10)
+    from there; 1000-frame evaluations."""
     out = []
     for f in (1000, 2000, 3000, 4000):
         hit = frames_at_threshold is not None and f >= frames_at_threshold
-        out.append({"frames": f, "wall_s": f * wall_per_frame, "tracking_accuracy": acc if hit else 0.0})
+        reward = 10.0 if hit else -100.0  # the return curve jumps with the accuracy one
+        point = {"frames": f, "wall_s": f * wall_per_frame, "tracking_accuracy": acc if hit else 0.0}
+        out.append({**point, "episode_reward": reward})
     return out
 
 
@@ -309,7 +313,8 @@ def _sweep(wall_ms: dict[int, float], frames: dict[int, int]) -> BenchmarkData:
         for seed in range(3):
             curve = _curve(frames[t], wall_per_frame=(wall_ms[t] + 0.1 * seed) * 1e-3)
             records.append(_cell(g, "2v1", seed, _scores(0.5, reward=10.0 + 0.5 * seed), curve))
-    refs = {"2v1": {"expert": _scores(0.8)}}
+    # C5's return threshold: halfway from random (-100) to expert (0): -50, crossed where the curve jumps
+    refs = {"2v1": {"expert": _scores(0.8, reward=0.0), "random": _scores(0.0, reward=-100.0)}}
     return _data(records, {"diffusion_steps": list(reversed(groups))}, groups, references=refs)
 
 
@@ -335,6 +340,21 @@ def test_c5_similar_and_non_monotonic_speed():
     c5 = next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5")
     assert [r["verdict"] for r in c5.evidence if r["part"] in ("b", "c")] == ["refuted", "refuted"]
     assert c5.verdict == "refuted"
+    assert c5_threshold(data, "2v1") == pytest.approx(-50.0)
+    # part b is read on the return: an expert 10 x better moves the threshold (-100 + 0.5 x 1100 = 450)
+    # above every curve, so every T is censored and nothing changes direction
+    data.references["2v1"]["expert"] = _scores(0.8, reward=1000.0)
+    (b,) = [
+        r
+        for r in next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5").evidence
+        if r["part"] == "b"
+    ]
+    assert b["values"] == ", ".join(["∞ (3 never)"] * 4) and b["verdict"] == "inconclusive"
+    # no random reference: no return threshold, part b has no data
+    del data.references["2v1"]["random"]
+    c5 = next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5")
+    assert next(r for r in c5.evidence if r["part"] == "b")["verdict"] == "no data"
+    assert any("part b has no data" in n for n in c5.notes)
 
 
 def test_shape_verdict_rules():

@@ -40,10 +40,12 @@ from sdamarl.benchmark.tables import (
 
 __all__ = [
     "C4_EXPERT_FRACTION",
+    "C5_RETURN_FRACTION",
     "FLOOR_EXPERT_FRACTION",
     "MIN_SEEDS",
     "OVERALL_RULE",
     "Claim",
+    "c5_threshold",
     "evaluate_claims",
     "floor_scenarios",
     "learning_floor",
@@ -58,6 +60,9 @@ VERDICTS = ("supported", "refuted", "inconclusive", "no data")
 MIN_SEEDS = 3
 #: C4's accuracy threshold: this fraction of the scripted expert's accuracy on the scenario
 C4_EXPERT_FRACTION = 0.5
+#: C5's return threshold: this fraction of the way from the random policy's return to the expert's
+#: (Fig. 4 plots the average return, so its convergence speed is read on the return)
+C5_RETURN_FRACTION = 0.5
 #: the learning floor: below this fraction of the scripted expert's accuracy a policy has not learned
 #: the scenario, and a comparison of two such policies is about untrained behaviour
 FLOOR_EXPERT_FRACTION = 0.1
@@ -250,9 +255,20 @@ def c4_threshold(data: BenchmarkData, scenario: str) -> float | None:
     return None if acc is None else C4_EXPERT_FRACTION * acc
 
 
-def _frames(cells: Sequence[CellRecord], threshold: float) -> list[float]:
-    """Frames to ``threshold`` accuracy of each finished cell with a curve (inf: never, censored)."""
-    return [frames_to_threshold(c.curve, "tracking_accuracy", threshold) for c in cells if c.curve]
+def c5_threshold(data: BenchmarkData, scenario: str) -> float | None:
+    """C5's return threshold on ``scenario``: random + :data:`C5_RETURN_FRACTION` × (expert − random)
+    final ``episode_reward`` of the reference rows; None when either is missing."""
+    refs = data.references.get(scenario, {})
+    ret = [(refs.get(k) or {}).get("episode_reward") for k in ("random", "expert")]
+    if any(r is None or math.isnan(float(r)) for r in ret):
+        return None
+    low, high = map(float, ret)
+    return low + C5_RETURN_FRACTION * (high - low)
+
+
+def _frames(cells: Sequence[CellRecord], threshold: float, metric: str = "tracking_accuracy") -> list[float]:
+    """Frames to ``threshold`` of ``metric`` of each finished cell with a curve (inf: never, censored)."""
+    return [frames_to_threshold(c.curve, metric, threshold) for c in cells if c.curve]
 
 
 def _converges_faster(data: BenchmarkData, statement: str, reps: int, seed: int) -> Claim:
@@ -356,7 +372,7 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
         else data.label(g)
         for g in groups
     ]
-    similar, speed, wall = [], [], []
+    similar, speed, wall, missing = [], [], [], []
     for sc in data.study_scenarios("diffusion_steps"):
         present = [i for i, g in enumerate(groups) if data.cells(g, sc, done_only=False)]
         if len(present) < 2:
@@ -373,8 +389,10 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
                         row["verdict"] = "supported" if row["low"] <= 0.5 <= row["high"] else "refuted"
                     similar.append(_mark_floor(data, row, (groups[a], groups[b]), sc))
         sub, subnames = [groups[i] for i in present], [names[i] for i in present]
-        thr = c4_threshold(data, sc)
-        frames = [_frames(data.cells(g, sc), thr) if thr is not None else [] for g in sub]
+        thr = c5_threshold(data, sc)
+        frames = [_frames(data.cells(g, sc), thr, "episode_reward") if thr is not None else [] for g in sub]
+        if thr is None:
+            missing.append(sc)
         speed.append(_mark_floor(data, _shape_row(sc, "b", subnames, frames, reps, seed), sub, sc))
         walls = [
             [w for c in data.cells(g, sc) if (w := wall_per_frame(c, data.total_frames)) is not None]
@@ -386,7 +404,9 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
         "a: final `episode_reward` of every pair of T; a pair is *supported* (similar) when the CI of "
         "P(improvement) holds 0.5, *refuted* when it excludes 0.5 (no detected difference is not proof "
         f"of equality). Part verdict: {overall_verdict([r['verdict'] for r in similar])}.",
-        f"b: frames to {C4_EXPERT_FRACTION:g} × the expert's accuracy (as C4) over T; *supported* when the "
+        f"b: frames to the first evaluation whose `episode_reward` is {C5_RETURN_FRACTION:g} of the way "
+        "from the random policy's return to the scripted expert's (Fig. 4 plots the return; never: "
+        "censored, as C4) over T; *supported* when the "
         "speed changes direction significantly (a < b < c with b faster than a and c slower than b, or "
         "the reverse), *refuted* when every step is significant in one direction (monotonic). Part "
         f"verdict: {overall_verdict([r['verdict'] for r in speed])}.",
@@ -396,6 +416,8 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
         "Overall: the rule over the verdicts of parts a and b. Pairwise tests are not corrected for "
         "multiple comparisons.",
     ]
+    if missing:
+        notes.append(f"{', '.join(missing)}: no expert or random return in `reference/`: part b has no data.")
     return Claim("C5", statement, overall_verdict(parts), evidence=similar + speed + wall, notes=notes)
 
 
