@@ -21,6 +21,7 @@ from sdamarl.benchmark.figures import (
     ms_per_frame,
     phase_boundaries,
     phases_figure,
+    threshold_lines,
 )
 from sdamarl.benchmark.records import CellRecord, load_benchmark
 
@@ -179,6 +180,19 @@ def test_diffusion_steps_figure_draws_accuracy_and_return(bench, tmp_path):
         diffusion_steps_figure(bench, tmp_path / "x.png", metrics=[])
     with pytest.raises(ValueError, match="unknown metric 'nope'"):
         diffusion_steps_figure(bench, tmp_path / "x.png", metrics=("tracking_accuracy", "nope"))
+
+
+def test_threshold_lines_are_the_claims_thresholds(bench):
+    # the fixture's references: expert accuracy 73 %, no returns
+    ((value, label),) = threshold_lines(bench, "2v1", "tracking_accuracy")
+    assert value == pytest.approx(0.5 * 0.73) and label.startswith("C4 threshold")
+    assert threshold_lines(bench, "2v1", "episode_reward") == []  # no random or expert return
+    refs = {"2v1": {"expert": {"episode_reward": -70.0}, "random": {"episode_reward": -430.0}}}
+    with_returns = dataclasses.replace(bench, references=refs)
+    ((value, label),) = threshold_lines(with_returns, "2v1", "episode_reward")
+    assert value == pytest.approx(-250.0) and label.startswith("C5 threshold")
+    assert threshold_lines(with_returns, "2v1", "tracking_accuracy") == []  # no expert accuracy
+    assert threshold_lines(bench, "2v1", "team_path_length_radii") == []
 
 
 def test_study_figures_draw_their_own_scenarios(bench, tmp_path):

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from sdamarl.benchmark.claims import C4_EXPERT_FRACTION, C5_RETURN_FRACTION, c4_threshold, c5_threshold
 from sdamarl.benchmark.records import BenchmarkData, CellRecord
 from sdamarl.evaluation import TRACKING_THRESHOLD
 
@@ -46,6 +47,7 @@ __all__ = [
     "ms_per_frame",
     "phase_boundaries",
     "phases_figure",
+    "threshold_lines",
     "tracking_world",
 ]
 
@@ -131,6 +133,21 @@ def ms_per_frame(record: CellRecord, total_frames: int | None = None) -> float |
     return None if seconds is None else 1000.0 * seconds
 
 
+def threshold_lines(data: BenchmarkData, scenario: str, metric: str) -> list[tuple[float, str]]:
+    """The claims' thresholds on ``metric`` curves, as (value in the metric's units, label): C4's
+    accuracy threshold on tracking accuracy, C5's return threshold on the return; [] otherwise."""
+    if metric == "tracking_accuracy" and (thr := c4_threshold(data, scenario)) is not None:
+        return [(thr, f"C4 threshold ({C4_EXPERT_FRACTION:g} × expert)")]
+    if metric == "episode_reward" and (thr := c5_threshold(data, scenario)) is not None:
+        return [(thr, f"C5 threshold ({C5_RETURN_FRACTION:g} of random → expert)")]
+    return []
+
+
+def _draw_thresholds(ax: plt.Axes, lines: Sequence[tuple[float, str]], metric: str) -> None:
+    for value, label in lines:
+        ax.axhline(_metric_scale(metric) * value, color="0.45", ls=":", lw=1.2, label=label)
+
+
 def convergence_figure(
     data: BenchmarkData,
     path: str | Path,
@@ -141,7 +158,7 @@ def convergence_figure(
 ) -> Path:
     """Fig. 6: ``metric`` against frames, one panel per scenario, each group of ``study`` as its
     mean over seeds with a 95 % bootstrap CI band; the scripted expert and the random policy
-    (``data.references``) as dashed lines.
+    (``data.references``) as dashed lines, C4's threshold (main study, accuracy) dotted.
 
         convergence_figure(data, "figures/convergence.png", scenarios=["2v1", "4v2"])
     """
@@ -160,6 +177,8 @@ def convergence_figure(
             value = data.references.get(scenario, {}).get(key, {}).get(metric)
             if value is not None and math.isfinite(value):
                 ax.axhline(_metric_scale(metric) * value, color=colour, ls="--", lw=1.2, label=label)
+        if study == "main" and metric == "tracking_accuracy":  # C4 is read here
+            _draw_thresholds(ax, threshold_lines(data, scenario, metric), metric)
         _style(ax, _scenario_title(scenario), unit, metric)
     for ax in axes.flat[len(scenarios) :]:
         ax.set_visible(False)
@@ -204,6 +223,8 @@ def diffusion_steps_figure(
         for left, metric in zip(row[:-1], metrics):
             drawn = _draw_groups(left, data, groups, scenario, metric, scale, reps, labels)
             counts += drawn if metric == metrics[0] else []
+            if metric == "episode_reward":  # C5 part b is read on the return
+                _draw_thresholds(left, threshold_lines(data, scenario, metric), metric)
             _style(left, f"{scenario}: {_metric_name(metric)}", unit, metric)
         right = row[-1]
         for i, g in enumerate(groups):
