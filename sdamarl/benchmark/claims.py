@@ -87,6 +87,10 @@ class Claim:
         """How many evidence rows have each verdict."""
         return {v: sum(r["verdict"] == v for r in self.evidence) for v in VERDICTS}
 
+    def at_floor(self) -> list[dict[str, Any]]:
+        """The evidence rows at the learning floor (``row["floor"]``, :func:`learning_floor`)."""
+        return [r for r in self.evidence if r.get("floor")]
+
 
 def pair_verdict(low: float, high: float, n_x: int, n_y: int) -> str:
     """The verdict of one comparison from the interval of P(X better than Y).
@@ -466,7 +470,7 @@ def evaluate_claims(data: BenchmarkData, reps: int = 2000, seed: int = 0) -> lis
         _ablation(data, STATEMENTS["C6"], reps, seed),
     ]
     for c in claims:
-        low = [r for r in c.evidence if r.get("floor")]
+        low = c.at_floor()
         if low:
             where = ", ".join(dict.fromkeys(r["scenario"] for r in low))
             c.notes.append(
@@ -537,8 +541,8 @@ def _floor_lines(data: BenchmarkData) -> list[str]:
         lines.append(
             f"- **Learning floor not reached on {sc}**: no group reaches {FLOOR_EXPERT_FRACTION:g} × the "
             f"scripted expert's tracking accuracy ({100 * f['floor']:.1f} % of its "
-            f"{100 * f['expert']:.1f} %) "
-            f"within {data.total_frames:,} frames; the best is {data.label(f['best_group'])} at "
+            f"{100 * f['expert']:.1f} %) within {data.total_frames:,} frames; the best is "
+            f"{data.label(f['best_group'])} at "
             f"{100 * f['best']:.2f} %. Every comparison on {sc} is between policies that have not "
             "learned the task: its verdicts say nothing about the algorithms there. A larger "
             "`total_frames` (in a new benchmark folder, `out=...`) is needed to test the claims on it."
@@ -590,7 +594,7 @@ def write_results_md(
         k = c.counts()
         lines.append(
             f"| {c.id} | {c.statement} | **{c.verdict}** | {' / '.join(str(k[v]) for v in VERDICTS)} | "
-            f"{sum(bool(r.get('floor')) for r in c.evidence)} |"
+            f"{len(c.at_floor())} |"
         )
     lines += ["", f"Overall rule for every claim: {OVERALL_RULE} (C5: see its section).", ""]
     lines += ["## How to read", "", HOW_TO_READ, ""]
