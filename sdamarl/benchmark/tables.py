@@ -369,6 +369,15 @@ def _condition_key(name: str) -> tuple[str, float, str]:
     return (m.group(1), float(m.group(2)), name) if m else (name, 0.0, name)
 
 
+#: under the robustness tables: what the training condition's column is, and why it is not Table 2's
+ROBUSTNESS_NOTE = (
+    "mean ± SD (n seeds) of each trained policy at its last frame, evaluated once per condition. "
+    "The training condition (`current_x1.0`) thus scores the final policy, like the run's last "
+    "evaluation, not Table 2's score (the mean of the last three evaluations): where the policies "
+    "still improve at the end of the budget, it is the higher of the two."
+)
+
+
 def robustness_table(
     data: BenchmarkData,
     group_order: Sequence[str] | None = None,
@@ -411,6 +420,4 @@ def robustness_table(
         out.append("\n".join(lines))
     if not out:
         return "_No robustness results yet._\n"
-    return (
-        "\n\n".join(out) + "\n\nmean ± SD (n seeds) of each trained policy, evaluated once per condition.\n"
-    )
+    return "\n\n".join(out) + "\n\n" + ROBUSTNESS_NOTE + "\n"
