@@ -56,6 +56,8 @@ def configure(argv: list[str]) -> DictConfig:
             raise ValueError(f"bad value for {key!r}: {v!r}; must be an integer >= 1")
     if not cfg.seeds or not cfg.scenarios:
         raise ValueError(f"'seeds' and 'scenarios' must be non-empty lists: {cfg.seeds}, {cfg.scenarios}")
+    if not any(cfg.studies.values()):  # an empty study (studies.ablation=[]) is left out; all of them
+        raise ValueError(f"every study in 'studies' is empty: {OmegaConf.to_container(cfg.studies)}")
     group_scenarios(cfg)  # every study's groups exist
     return cfg
 

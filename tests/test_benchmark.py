@@ -85,11 +85,20 @@ def test_cell_command_fresh_and_resumed(tmp_path):
         (["total_frames=0"], "'total_frames'"),
         (["seeds=[]"], "'seeds'"),
         (["studies.main=[sdamarl,ppo]"], "unknown group 'ppo'"),
+        (["studies.main=[]", "studies.diffusion_steps=[]", "studies.ablation=[]"], "every study"),
     ],
 )
 def test_bad_config_names_the_key(argv, match):
     with pytest.raises(ValueError, match=match):
         bench.configure(argv)
+
+
+def test_an_empty_study_is_left_out():
+    # a subset of the benchmark: two groups of the main study on 2v1, no T sweep, no ablation
+    argv = ["studies={main: [sdamarl, matd3]}", "studies.diffusion_steps=[]", "studies.ablation=[]"]
+    cells = plan_cells(bench.configure([*argv, "scenarios=[2v1]", "seeds=[0,1]"]))
+    assert [(c.group, c.seed) for c in cells] == [("sdamarl", 0), ("matd3", 0), ("sdamarl", 1), ("matd3", 1)]
+    assert {c.scenario for c in cells} == {"2v1"}
 
 
 def test_rerun_into_a_folder_refuses_other_cells(tmp_path):

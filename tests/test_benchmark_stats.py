@@ -528,7 +528,8 @@ def test_load_benchmark_folder(tmp_path):
     """The tables read a real folder layout (records.py) the same way."""
     (tmp_path / "benchmark.yaml").write_text(
         "groups:\n  sdamarl: {label: SDA-MARL}\n  maddpg: {label: MADDPG}\n"
-        "studies:\n  main: [sdamarl, maddpg]\nscenarios: [2v1]\nseeds: [0, 1]\ntotal_frames: 3000\n"
+        "studies:\n  main: [sdamarl, maddpg]\n  ablation: []\nscenarios: [2v1]\nseeds: [0, 1]\n"
+        "total_frames: 3000\n"
     )
     for g, accs in {"sdamarl": (0.6, 0.7), "maddpg": (0.1, 0.2)}.items():
         for seed, a in enumerate(accs):
@@ -537,5 +538,7 @@ def test_load_benchmark_folder(tmp_path):
             (folder / "cell.json").write_text(json.dumps({"status": "done", "wall_s": 3.0}))
             (folder / "metrics.json").write_text(json.dumps({"mean_last_3": _scores(a)}))
             (folder / "curve.json").write_text(json.dumps(_curve(1000)))
-    rows = study_table(load_benchmark(tmp_path), "main", metrics=("tracking_accuracy",), reps=REPS)
+    data = load_benchmark(tmp_path)
+    assert list(data.studies) == ["main"]  # an empty study is left out, so the report skips it
+    rows = study_table(data, "main", metrics=("tracking_accuracy",), reps=REPS)
     assert [(r["group"], r["n"], r["poi"]) for r in rows] == [("sdamarl", 2, None), ("maddpg", 2, 1.0)]

@@ -194,7 +194,7 @@ def load_benchmark(root: str | Path) -> BenchmarkData:
         raise ValueError(f"{str(root)!r} is not a benchmark folder (no benchmark.yaml)")
     cfg = OmegaConf.load(root / "benchmark.yaml")
     groups = groups_from_config(cfg)
-    studies = {s: list(g) for s, g in cfg.studies.items()}
+    studies = {s: list(g) for s, g in cfg.studies.items() if g}  # an empty study is left out
     scenarios, seeds = list(cfg.scenarios), [int(s) for s in cfg.seeds]
     records = [
         read_cell(root, g, sc, seed)
