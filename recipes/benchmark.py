@@ -130,6 +130,9 @@ def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
             run = load_run(cells[0].folder, episodes=8)
             phases = run.rollout()
             note = f"{data.label(ph.group)}, seed {cells[0].seed}, {run.frames:,} frames"
+        else:
+            sc = ph.scenario
+            print(f"figures: skipped phases_{sc}.png: no finished {ph.group!r} cell on {sc}")
     made = figures.make_all_figures(data, out / "figures", phases_rollout=phases, phases_note=note)
     command = "python recipes/benchmark.py " + " ".join(argv)
     local = {k: f"figures/{Path(v).name}" for k, v in made.items()}
