@@ -177,9 +177,7 @@ def _configured(data: BenchmarkData, groups: Sequence[str], scenario: str) -> bo
 
 def expert_accuracy(data: BenchmarkData, scenario: str) -> float | None:
     """The scripted expert's tracking accuracy on ``scenario`` (``reference/``), None if unknown."""
-    expert = data.references.get(scenario, {}).get("expert") or {}
-    acc = expert.get("tracking_accuracy")
-    return None if acc is None or math.isnan(float(acc)) else float(acc)
+    return data.reference(scenario, "expert", "tracking_accuracy")
 
 
 def learning_floor(data: BenchmarkData, scenario: str) -> float | None:
@@ -262,12 +260,8 @@ def c4_threshold(data: BenchmarkData, scenario: str) -> float | None:
 def c5_threshold(data: BenchmarkData, scenario: str) -> float | None:
     """C5's return threshold on ``scenario``: random + :data:`C5_RETURN_FRACTION` × (expert − random)
     final ``episode_reward`` of the reference rows; None when either is missing."""
-    refs = data.references.get(scenario, {})
-    ret = [(refs.get(k) or {}).get("episode_reward") for k in ("random", "expert")]
-    if any(r is None or math.isnan(float(r)) for r in ret):
-        return None
-    low, high = map(float, ret)
-    return low + C5_RETURN_FRACTION * (high - low)
+    low, high = (data.reference(scenario, who, "episode_reward") for who in ("random", "expert"))
+    return None if low is None or high is None else low + C5_RETURN_FRACTION * (high - low)
 
 
 def _frames(cells: Sequence[CellRecord], threshold: float, metric: str = "tracking_accuracy") -> list[float]:

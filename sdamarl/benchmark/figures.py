@@ -174,8 +174,7 @@ def convergence_figure(
     for ax, scenario in zip(axes.flat, scenarios):
         counts += _draw_groups(ax, data, groups, scenario, metric, scale, reps)
         for key, label, colour in _REFERENCES:
-            value = data.references.get(scenario, {}).get(key, {}).get(metric)
-            if value is not None and math.isfinite(value):
+            if (value := data.reference(scenario, key, metric)) is not None:
                 ax.axhline(_metric_scale(metric) * value, color=colour, ls="--", lw=1.2, label=label)
         if study == "main" and metric == "tracking_accuracy":  # C4 is read here
             _draw_thresholds(ax, threshold_lines(data, scenario, metric), metric)

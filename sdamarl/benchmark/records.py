@@ -115,6 +115,12 @@ class BenchmarkData:
     def label(self, group: str) -> str:
         return self.groups[group].label
 
+    def reference(self, scenario: str, who: str, metric: str) -> float | None:
+        """``metric`` of reference row ``who`` ("expert" | "random") on ``scenario``; None when it is
+        missing or not finite."""
+        value = (self.references.get(scenario, {}).get(who) or {}).get(metric)
+        return float(value) if value is not None and math.isfinite(float(value)) else None
+
     def remaining_seconds(self, workers: int = 1) -> tuple[float, int]:
         """(estimated wall seconds, cells) left: each unfinished cell costs the median wall time of
         the finished cells of its group and scenario, else of its scenario, else of all; the sum is
