@@ -1,20 +1,27 @@
 """The benchmark: the paper's tables and figures over seeds, from one resumable command.
 
-    python recipes/benchmark.py [preset=smoke|quick|paper] [out=runs/benchmark-quick]
-        [action=all|run|report|status] [runner=local|ray] [runner.workers=2]
-        [runner.address=auto] [seeds=[0,1,2]] [publish=true] [key=value ...]
+    python recipes/benchmark.py [preset=standard|quick|smoke|paper|paper_literal]
+        [out_dir=runs/benchmark-<preset>] [action=all|run|report|status|publish]
+        [runner=local|ray] [runner.workers=2] [runner.address=auto] [seeds=[0,1,2]]
+        [ledger=results] [commit=<sha>] [publish=true] [key=value ...]
 
     1  plan the cells: (group, scenario, seed) of every study       sdamarl.benchmark.cells.plan_cells
     2  reference rows: the scripted expert and a random policy     sdamarl.benchmark.reference
     3  train each missing cell as an ordinary run of its recipe   sdamarl.benchmark.runners.run_cells
-       (done: skipped; checkpointed: resumed; failed: reported, retried on the next run)
+       (in the ledger or done: skipped; checkpointed: resumed; failed: reported, retried next run)
     4  re-evaluate each trained policy on changed worlds          sdamarl.benchmark.robustness
-    5  tables, statistics, figures, the claims                   sdamarl.benchmark.{tables,figures,claims}
+    5  copy each finished cell into the results ledger            sdamarl.benchmark.ledger.publish
+    6  tables, statistics, figures, the claims, from the ledger   sdamarl.benchmark.{tables,figures,claims}
 
-Everything lands in the benchmark folder (``benchmark.yaml``, ``cells/``, ``reference/``,
-``results/``); ``publish=true`` also writes ``docs/results.md`` and ``docs/figures/benchmark/``.
-Rerunning the same command continues an interrupted benchmark (Ctrl-C or SIGTERM: the running
-cells checkpoint first). The config is ``recipes/benchmark.yaml`` + ``benchmark_<preset>.yaml``.
+The cells train in the benchmark folder ``out_dir`` (``benchmark.yaml``, ``cells/``, ``reference/``,
+``results/``) and their small files go to the committed ledger ``<ledger>/<preset>/`` (the repo's
+``results/``; ``ledger=null``: none, the report then reads the benchmark folder). ``action=report``
+reads the ledger alone, so a fresh clone rebuilds every table and figure; ``publish=true`` also
+writes ``docs/results.md`` and ``docs/figures/benchmark/``. ``action=publish`` copies the finished
+cells of a benchmark folder into the ledger (``commit=<sha>``: the commit they ran on, for cells
+made before cells recorded it). Rerunning the same command continues an interrupted benchmark
+(Ctrl-C or SIGTERM: the running cells checkpoint first). The config is ``recipes/benchmark.yaml`` +
+``benchmark_<preset>.yaml``; a preset ``<name>_<variant>`` is merged over preset ``<name>``.
 """
 
 from __future__ import annotations
@@ -23,97 +30,242 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl.benchmark.cells import REPO, plan_cells, summarize_states
-from sdamarl.benchmark.records import group_scenarios, load_benchmark
+from envs import SCENARIOS
+from sdamarl.benchmark.cells import REPO, Cell, plan_cells, summarize_states
+from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral
+from sdamarl.benchmark.ledger import publish as publish_ledger
+from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
-from sdamarl.benchmark.runners import RUNNERS, run_cells
+from sdamarl.benchmark.runners import RUNNERS, print_report, run_cells
 from sdamarl.config import load_config
 from sdamarl.trainer import check_choices
 
 HERE = Path(__file__).resolve().parent
-ACTIONS = ("all", "run", "report", "status")
-#: keys that fix what a cell is: a rerun into an existing benchmark folder may not change them
-FROZEN = ("total_frames", "evaluations", "checkpoints", "overrides", "algorithm_overrides")
+ACTIONS = ("all", "run", "report", "status", "publish")
+#: keys that fix what a cell is: a rerun into an existing benchmark folder or ledger may not change
+#: them ("budgets": every scenario's budget, ``budgets[scenario]`` else ``total_frames``)
+FROZEN = ("budgets", "evaluations", "checkpoints", "overrides", "algorithm_overrides")
 #: the columns of the other studies' tables (the T sweep and the ablation plot the return, Figs. 4-5)
 STUDY_METRICS = ("episode_reward", "tracking_accuracy")
-OPEN = ("groups", "studies", "study_scenarios", "algorithm_overrides", "robustness", "phases")
+OPEN = (
+    "groups", "studies", "study_scenarios", "algorithm_overrides", "robustness", "phases", "budgets",
+    "seeds_per_scenario",
+)  # fmt: skip
+#: arguments that say where and how this machine runs: left out of the command a report prints
+MACHINE_ARGS = ("out_dir", "out", "runner", "commit")
+#: how ``action=status`` names the states of :func:`summarize_states`
+STATE_NAMES = {"ledger": "in the ledger", "done": "done here", "resumable": "resumable", "failed": "failed",
+               "new": "pending"}  # fmt: skip
+
+
+def _renamed(argv: list[str]) -> list[str]:
+    """``runner=ray`` is short for ``runner.kind=ray``; ``out=`` is the old name of ``out_dir=``."""
+    out = []
+    for a in argv:
+        if a.startswith("runner="):
+            a = f"runner.kind={a.split('=', 1)[1]}"
+        elif a.startswith("out="):
+            a = f"out_dir={a.split('=', 1)[1]}"
+            print(f"out= is deprecated: use {a} (the output folder key of every recipe)", file=sys.stderr)
+        out.append(a)
+    return out
+
+
+def _load(argv: list[str]) -> DictConfig:
+    """``benchmark.yaml`` + the preset (``preset=`` or the file's default ``preset``); a preset
+    ``<name>_<variant>`` (``paper_literal``) is merged over preset ``<name>``'s file first."""
+    named = [a.split("=", 1)[1] for a in argv if a.startswith("preset=")]
+    preset = named[-1] if named else str(OmegaConf.load(HERE / "benchmark.yaml").preset)
+    rest = [a for a in argv if not a.startswith("preset=")]
+    parent, _, variant = preset.partition("_")
+    if (
+        variant
+        and (HERE / f"benchmark_{parent}.yaml").exists()
+        and (HERE / f"benchmark_{preset}.yaml").exists()
+    ):
+        base = HERE / f"benchmark_{parent}.yaml"
+        return load_config(base, [f"preset={variant}", *rest], open_sections=OPEN, defaults="benchmark.yaml")
+    return load_config(HERE / "benchmark.yaml", [f"preset={preset}", *rest], open_sections=OPEN)
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _seed_list(value: Any) -> bool:
+    seeds = list(value) if OmegaConf.is_list(value) or isinstance(value, list) else []
+    return bool(seeds) and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+
+
+def _check_per_scenario(cfg: DictConfig) -> None:
+    """``budgets`` ({scenario: frames}) and ``seeds_per_scenario`` ({scenario: [seeds]})."""
+    for key, ok, allowed in (
+        ("budgets", _positive_int, "an integer >= 1 (frames per cell)"),
+        ("seeds_per_scenario", _seed_list, "a non-empty list of integer seeds"),
+    ):
+        for sc, value in (cfg.get(key) or {}).items():
+            if sc not in SCENARIOS:
+                raise ValueError(f"bad key '{key}.{sc}': not a scenario; allowed: {sorted(SCENARIOS)}")
+            if not ok(value):
+                raise ValueError(f"bad value for '{key}.{sc}': {value!r}; must be {allowed}")
+
+
+def _registry_groups(cfg: DictConfig) -> None:
+    """A study may name a registered algorithm (``sdamarl.algorithms.ALGORITHMS``) that has no
+    ``groups`` entry: it gets the default group (its recipe, no overrides, the class's ``label``)."""
+    from sdamarl.algorithms import ALGORITHMS
+
+    for groups in cfg.studies.values():
+        for g in groups or ():
+            if g not in cfg.groups and g in ALGORITHMS:
+                label = getattr(ALGORITHMS[g], "label", None) or g
+                cfg.groups[g] = {"label": str(label), "algorithm": g}
 
 
 def configure(argv: list[str]) -> DictConfig:
-    # runner=ray is short for runner.kind=ray
-    argv = [f"runner.kind={a.split('=', 1)[1]}" if a.startswith("runner=") else a for a in argv]
-    cfg = load_config(HERE / "benchmark.yaml", argv, open_sections=OPEN)
+    cfg = _load(_renamed(list(argv)))
     check_choices(cfg, {"action": ACTIONS, "runner.kind": RUNNERS})
     for key in ("total_frames", "evaluations", "checkpoints"):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"bad value for {key!r}: {v!r}; must be an integer >= 1")
+        if not _positive_int(cfg[key]):
+            raise ValueError(f"bad value for {key!r}: {cfg[key]!r}; must be an integer >= 1")
     if not cfg.seeds or not cfg.scenarios:
         raise ValueError(f"'seeds' and 'scenarios' must be non-empty lists: {cfg.seeds}, {cfg.scenarios}")
+    _check_per_scenario(cfg)
     if not any(cfg.studies.values()):  # an empty study (studies.ablation=[]) is left out; all of them
         raise ValueError(f"every study in 'studies' is empty: {OmegaConf.to_container(cfg.studies)}")
+    if "reference" in cfg.groups:
+        raise ValueError("bad group name 'reference': the ledger keeps the reference rows under that name")
+    _registry_groups(cfg)
     group_scenarios(cfg)  # every study's groups exist
     return cfg
 
 
-def benchmark_folder(cfg: DictConfig) -> Path:
-    root = Path(cfg.out) if cfg.out else REPO / "runs" / f"benchmark-{cfg.preset}"
-    saved = root / "benchmark.yaml"
-    if saved.exists():  # a rerun: the cells must stay what they were
-        old = OmegaConf.load(saved)
-        changed = [k for k in FROZEN if OmegaConf.select(old, k) != OmegaConf.select(cfg, k)]
-        changed += [f"groups.{g}" for g in old.groups if g in cfg.groups and old.groups[g] != cfg.groups[g]]
+def frozen_changes(old: DictConfig, new: DictConfig) -> list[str]:
+    """The :data:`FROZEN` keys and groups that differ between the config of existing cells
+    (``old``) and ``new``; a budget counts on every scenario ``old`` plans (where its cells may be),
+    as ``budgets.<scenario>``."""
+    changed = [k for k in FROZEN if k != "budgets" and OmegaConf.select(old, k) != OmegaConf.select(new, k)]
+    planned = dict.fromkeys([*old.scenarios, *(s for ss in group_scenarios(old).values() for s in ss)])
+    changed += [f"budgets.{sc}" for sc in planned if budget(old, sc) != budget(new, sc)]
+    changed += [f"groups.{g}" for g in old.groups if g in new.groups and old.groups[g] != new.groups[g]]
+    return changed
+
+
+def _check_same_cells(saved: Path, cfg: DictConfig, what: str, instead: str) -> None:
+    if saved.exists():
+        changed = frozen_changes(OmegaConf.load(saved), cfg)
         if changed:
             raise ValueError(
-                f"{root} holds a benchmark with other {changed}: its cells would mix configs; "
-                "use another out=... (or the saved values)"
+                f"{what} holds cells with other {changed}: they would mix configs; {instead} "
+                "(or the saved values)"
             )
+
+
+def benchmark_folder(cfg: DictConfig) -> Path:
+    root = Path(cfg.out_dir) if cfg.out_dir else REPO / "runs" / f"benchmark-{cfg.preset}"
+    _check_same_cells(root / "benchmark.yaml", cfg, str(root), "use another out_dir=...")
+    ledger = ledger_folder(cfg)
+    if ledger is not None:
+        where = f"the ledger {neutral(str(ledger))}"
+        _check_same_cells(ledger / "benchmark.yaml", cfg, where, "use ledger=null, another preset")
     root.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, saved, resolve=True)
+    OmegaConf.save(cfg, root / "benchmark.yaml", resolve=True)
     return root
 
 
 def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
-    states = summarize_states(root, plan_cells(cfg))
-    print(f"{root}: " + ", ".join(f"{len(v)} {k}" for k, v in states.items()))
-    eta, left = load_benchmark(root).remaining_seconds(cfg.runner.workers)
+    ledger = ledger_folder(cfg)
+    states = summarize_states(root, plan_cells(cfg), ledger)
+    if ledger is None:
+        states.pop("ledger")
+    where = neutral(str(root)) + (f" + ledger {neutral(str(ledger))}" if ledger is not None else "")
+    print(f"{where}: " + ", ".join(f"{len(v)} {STATE_NAMES[k]}" for k, v in states.items()))
+    eta, left = merged_data(root, ledger, cfg).remaining_seconds(cfg.runner.workers)
     if left and eta == eta:  # not NaN
         print(
-            f"  about {eta / 3600:.1f} h left for {left} cells with {cfg.runner.workers} workers "
-            "(median wall time of the finished cells of each group and scenario)"
+            f"  about {eta / 3600:.1f} h left for {left} cells with {cfg.runner.workers} workers (each "
+            "cell's budget x the median wall time per frame of the finished cells of its group and scenario)"
         )
     for name in states["failed"]:
-        print(f"  failed: {name} (see {root}/cells/{name}.log)")
+        print(f"  failed: {name} (see {neutral(str(root))}/cells/{name}.log)")
+    if ledger is not None and states["done"]:
+        print(f"  {len(states['done'])} finished cells are not in the ledger yet: action=publish")
     return states
 
 
 def run(root: Path, cfg: DictConfig) -> list[dict]:
-    cells = plan_cells(cfg)
-    scenarios = list(dict.fromkeys(c.scenario for c in cells))
+    ledger = ledger_folder(cfg)
+    planned = plan_cells(cfg)
+    cells = [c for c in planned if ledger is None or not in_ledger(ledger, c)]
+    if len(cells) < len(planned):
+        print(f"{len(planned) - len(cells)} cells are done in the ledger {neutral(str(ledger))}: skipped")
     if cfg.runner.threads:
         torch.set_num_threads(cfg.runner.threads)
+    scenarios = list(dict.fromkeys(c.scenario for c in cells))
     new = write_references(root, scenarios, list(cfg.overrides))
     if new:
         print(f"reference rows (expert, random) written for {new}")
+    by_name = {c.name: c for c in cells}
+
+    def report(result: dict[str, Any], done: int, total: int) -> None:
+        print_report(result, done, total)
+        if ledger is not None and result["status"] == "done":
+            _publish(root, ledger, cfg, [by_name[result["cell"]]])
+
     t0 = time.perf_counter()
-    results = run_cells(cells, root, cfg)
+    results = run_cells(cells, root, cfg, report)
     failed = [r["cell"] for r in results if r["status"] == "failed"]
     print(f"{len(results)} cells in {(time.perf_counter() - t0) / 60:.1f} min; failed: {failed or 'none'}")
     return results
 
 
-def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
-    """Tables (Markdown, CSV, marl-eval JSON), figures and results.md from whatever has finished."""
-    from sdamarl.benchmark import claims, figures, tables
-    from sdamarl.runs import load_run
+def _publish(root: Path, ledger: Path, cfg: DictConfig, cells: list[Cell]) -> dict[str, list[str]]:
+    """Publish ``cells`` into the ledger; a cell that cannot be (no recorded commit) is reported."""
+    try:
+        return publish_ledger(root, ledger, cfg, cells, commit=cfg.commit)
+    except ValueError as e:
+        print(f"  not published: {e}", flush=True)
+        return {"published": [], "in ledger": [], "not done": [c.name for c in cells]}
 
-    data = load_benchmark(root)
+
+def publish(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
+    """``action=publish``: every finished cell of the benchmark folder into the ledger."""
+    ledger = ledger_folder(cfg)
+    if ledger is None:
+        raise ValueError(
+            "bad value for 'ledger': null; action=publish needs a ledger folder (ledger=results)"
+        )
+    out = publish_ledger(root, ledger, cfg, plan_cells(cfg), commit=cfg.commit)
+    print(f"ledger {neutral(str(ledger))}: " + ", ".join(f"{len(v)} {k}" for k, v in out.items()))
+    return out
+
+
+def report_command(argv: list[str]) -> str:
+    """The command a report names: ``argv`` without :data:`MACHINE_ARGS`, machine paths removed."""
+    kept = [a for a in argv if a.split("=", 1)[0].split(".")[0] not in MACHINE_ARGS]
+    return " ".join(["python recipes/benchmark.py", *neutral(kept)])
+
+
+def report(root: Path, cfg: DictConfig, argv: list[str], docs: Path = REPO / "docs") -> Path:
+    """Tables (Markdown, CSV, marl-eval JSON), figures and results.md: from the ledger alone when
+    there is one, else from the benchmark folder's finished cells."""
+    from sdamarl.benchmark import claims, figures, tables
+
+    ledger = ledger_folder(cfg)
+    if ledger is None:
+        data = load_benchmark(root)
+    else:
+        data = load_ledger(ledger, cfg)
+        local = summarize_states(root, plan_cells(cfg), ledger)["done"]
+        if local:
+            print(f"report: {len(local)} cells done here are not in the ledger (action=publish adds them)")
     out = root / "results"
     out.mkdir(exist_ok=True)
     for study in data.studies:  # the paper's tables for the main study; return and accuracy else
@@ -122,28 +274,36 @@ def report(root: Path, cfg: DictConfig, argv: list[str]) -> Path:
         (out / f"tables_{study}.md").write_text(tables.to_markdown(rows))
         tables.to_csv(rows, out / f"tables_{study}.csv")
     tables.to_marl_eval_json(data, out / "marl_eval.json")
-    phases, note = None, ""
-    ph = cfg.get("phases")
-    if ph:
-        cells = data.cells(ph.group, ph.scenario) if ph.group in data.groups else []
-        if cells:  # one evaluation episode of the first finished seed
-            run = load_run(cells[0].folder, episodes=8)
-            phases = run.rollout()
-            note = f"{data.label(ph.group)}, seed {cells[0].seed}, {run.frames:,} frames"
-        else:
-            sc = ph.scenario
-            print(f"figures: skipped phases_{sc}.png: no finished {ph.group!r} cell on {sc}")
-    made = figures.make_all_figures(data, out / "figures", phases_rollout=phases, phases_note=note)
-    command = "python recipes/benchmark.py " + " ".join(argv)
-    local = {k: f"figures/{Path(v).name}" for k, v in made.items()}
-    claims.write_results_md(data, out / "results.md", figures=local, command=command)
+    episodes, note = _phases(data, cfg)
+    made = figures.make_all_figures(data, out / "figures", phases_episodes=episodes, phases_note=note)
+    command = report_command(argv)
+    local_figures = {k: f"figures/{Path(v).name}" for k, v in made.items()}
+    claims.write_results_md(data, out / "results.md", figures=local_figures, command=command)
     if cfg.publish:
-        publish(data, made, REPO / "docs", command)
-    print(f"results: {out / 'results.md'}")
+        publish_docs(data, made, docs, command)
+    print(f"results: {neutral(str(out / 'results.md'))}")
     return out / "results.md"
 
 
-def publish(data, made: dict[str, str], docs: Path, command: str) -> Path:
+def _phases(data: BenchmarkData, cfg: DictConfig) -> tuple[dict[str, dict], str]:
+    """Fig. 7's episode: that of the first finished seed of ``phases.group`` on ``phases.scenario``
+    with one (``phases.json``, made from a run folder's checkpoint when absent)."""
+    from sdamarl.benchmark.figures import phases_episode
+
+    ph = cfg.get("phases")
+    if not ph:
+        return {}, ""
+    for cell in data.cells(ph.group, ph.scenario) if ph.group in data.groups else []:
+        episode = phases_episode(cell.folder)
+        if episode is not None:
+            return {
+                ph.scenario: episode
+            }, f"{data.label(ph.group)}, seed {cell.seed}, {episode['frames']:,} frames"
+    print(f"figures: skipped phases_{ph.scenario}.png: no finished {ph.group!r} cell on {ph.scenario}")
+    return {}, ""
+
+
+def publish_docs(data: BenchmarkData, made: dict[str, str], docs: Path, command: str) -> Path:
     """``docs/results.md`` and ``docs/figures/benchmark/``: this report's figures copied there, and
     the figures of an earlier report that this one did not make removed (the folder is the
     benchmark's own), so that the docs show one report."""
@@ -167,6 +327,8 @@ def main(argv: list[str]) -> None:
     if cfg.action == "status":
         status(root, cfg)
         return
+    if cfg.action == "publish":
+        publish(root, cfg)
     if cfg.action in ("all", "run"):
         run(root, cfg)
     if cfg.action in ("all", "report"):

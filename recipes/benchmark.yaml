@@ -1,9 +1,13 @@
 # The benchmark of recipes/benchmark.py: groups (one algorithm + overrides each), studies (groups
-# compared together) and their scenarios, seeds and frame budget. A preset (benchmark_<name>.yaml
-# beside this file) changes what differs: preset=smoke | quick | paper. Overrides: key=value.
-preset: quick            # the default of `python recipes/benchmark.py`
-out: null                # benchmark folder; null: runs/benchmark-<preset>
-action: all              # run (train the missing cells) | report (tables, figures, results.md) | all | status
+# compared together) and their scenarios, seeds and frame budgets. A preset (benchmark_<name>.yaml
+# beside this file) changes what differs: preset=standard | quick | smoke | paper | paper_literal.
+# The values below are those of preset=quick (its file only names it). Overrides: key=value.
+preset: standard         # the default of `python recipes/benchmark.py`
+out_dir: null            # benchmark folder (the cells' run folders); null: runs/benchmark-<preset> (out= is its old name)
+ledger: results          # the committed results ledger, relative to the repo: <ledger>/<preset>/; null: none
+commit: null             # action=publish: the commit that cells recording none ran on (folders made before cells recorded it)
+action: all              # run (train the missing cells, publish them) | report (tables, figures, results.md
+                         #   from the ledger) | all | status | publish (copy finished cells into the ledger)
 publish: false           # report also writes docs/results.md and docs/figures/benchmark/
 runner:
   kind: local            # local (worker processes on this machine) | ray (a Ray task per cell)
@@ -14,9 +18,11 @@ runner:
   timeout_s: null        # a cell running longer is killed and reported failed
 scenarios: [2v1, 4v2]    # of the main study
 seeds: [0, 1, 2, 3, 4]
-total_frames: 160000     # frames per cell (every interaction frame, as collector.total_frames)
-evaluations: 8           # evaluations per cell: eval.interval = total_frames / evaluations
-checkpoints: 4           # checkpoints per cell: a killed cell resumes from its last one
+seeds_per_scenario: {}   # {scenario: [seeds]}: a scenario's own seeds (fewer on the largest), else `seeds`
+total_frames: 160000     # frames per cell where `budgets` names none (every interaction frame, as collector.total_frames)
+budgets: {}              # {scenario: frames per cell}, e.g. {2v1: 1024000, 8v3: 2048000}
+evaluations: 8           # evaluations per cell: eval.interval = the cell's budget / evaluations
+checkpoints: 4           # checkpoints per cell (checkpoint.interval likewise): a killed cell resumes from its last one
 overrides: []            # key=value for every cell, after the group's own
 algorithm_overrides: {}  # {algorithm: [key=value, ...]} for the cells of that recipe only (keys only it has)
 study_scenarios:         # scenarios of the other studies (null: the main study's)

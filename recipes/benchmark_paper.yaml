@@ -1,6 +1,11 @@
-# preset=paper: Table 1's budget (4000 episodes x 400 decisions) and sizes on all four scenarios, for
-# a GPU machine or a Ray cluster (runner=ray runner.address=...). SDA-MARL cells take its own
-# preset=paper (recipes/sdamarl_paper.yaml); the others get Table 1's shared hyper-parameters.
+# preset=paper: Table 1's budget and sizes on all four scenarios (1.6 M frames per cell = 4 000
+# episodes x 400 decisions; 256 hidden units, batch 256, buffer 1e6, lr 1e-3, gamma 0.95, tau 0.01)
+# with an update ratio that learns: the project's default of 32 updates per 1 024 frames (50 000
+# updates per cell), not Table 1's one update per 400 frames (4 000 updates: preset=paper_literal,
+# which did not learn). The ratio is PROVISIONAL until the update-ratio measurement of issue 19 is
+# in docs/benchmark.md. SDA-MARL cells take its own preset=paper (recipes/sdamarl_paper.yaml: Table
+# 1's diffusion model sizes) at this ratio. For a GPU machine or a Ray cluster (runner=ray
+# runner.address=...).
 preset: paper
 scenarios: [2v1, 4v2, 6v2, 8v3]
 study_scenarios:
@@ -19,15 +24,17 @@ overrides:
   - algo.tau=0.01
   - algo.batch_size=256
   - algo.min_buffer=4000
+  - algo.update_interval=1024  # provisional (see above); after SDA-MARL's preset=paper, so it wins there too
+  - algo.updates_per_step=32
   - replay.capacity=1000000
   - explore.anneal_frames=1200000
 algorithm_overrides:
   sdamarl: [preset=paper]
-  maddpg: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  matd3: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  masac: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  maac: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  dsbm: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
+  maddpg: [collector.frames_per_batch=4000]  # 10 decisions of the 400 worlds per batch
+  matd3: [collector.frames_per_batch=4000]
+  masac: [collector.frames_per_batch=4000]
+  maac: [collector.frames_per_batch=4000]
+  dsbm: [collector.frames_per_batch=4000]
   mappo: [collector.frames_per_batch=4000]
   ma_a3c: [collector.num_envs=64]  # worlds per worker: its 320-frame fragments
 runner:

@@ -1,5 +1,8 @@
 # preset=smoke: every group on 2v1, one seed, a few seconds per cell (the CI test of the pipeline).
+# No ledger: a smoke run leaves the committed results/ alone (ledger=<folder> writes one, as the
+# test fixture tests/fixtures/ledger/ was made).
 preset: smoke
+ledger: null
 scenarios: [2v1]
 seeds: [0]
 total_frames: 400

@@ -13,7 +13,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import cell_command, cell_state, plan_cells, run_cell
-from sdamarl.benchmark.records import cell_folder, load_benchmark
+from sdamarl.benchmark.records import budget, cell_folder, load_benchmark
 from sdamarl.benchmark.robustness import conditions
 from tests.recipe_runs import ROOT, load_recipe
 
@@ -21,7 +21,7 @@ bench = load_recipe("benchmark")
 
 
 def test_quick_preset_plans_every_cell_once_in_scenario_then_seed_order():
-    cfg = bench.configure([])
+    cfg = bench.configure(["preset=quick"])
     cells = plan_cells(cfg)
     # main: 8 algorithms x 2 scenarios x 5 seeds; the T sweep (3 new groups) on 2v1; the ablation on 4v2
     assert len(cells) == 8 * 2 * 5 + 3 * 5 + 3 * 5
@@ -56,7 +56,7 @@ def test_overrides_group_then_common_then_algorithm_only():
 
 
 def test_cell_command_fresh_and_resumed(tmp_path):
-    cfg = bench.configure([])
+    cfg = bench.configure(["preset=quick"])
     cell = next(c for c in plan_cells(cfg) if c.group == "sdamarl_T20")
     folder = cell_folder(tmp_path, cell.group, cell.scenario, cell.seed)
     fresh = cell_command(cell, folder, cfg, resume=False)
@@ -102,10 +102,16 @@ def test_an_empty_study_is_left_out():
 
 
 def test_rerun_into_a_folder_refuses_other_cells(tmp_path):
-    bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}"]))
-    bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}", "runner.workers=1"]))  # ok
-    with pytest.raises(ValueError, match="total_frames"):
-        bench.benchmark_folder(bench.configure(["preset=smoke", f"out={tmp_path}", "total_frames=800"]))
+    bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}"]))
+    bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}", "runner.workers=1"]))  # ok
+    with pytest.raises(ValueError, match=r"budgets\.2v1"):  # total_frames is 2v1's budget here
+        bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}", "total_frames=800"]))
+    with pytest.raises(ValueError, match=r"budgets\.2v1"):
+        bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}", "budgets.2v1=800"]))
+    # a budget for a scenario no cell of the folder has is no change to its cells
+    bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}", "budgets.8v3=800"]))
+    with pytest.raises(ValueError, match="'evaluations'"):
+        bench.benchmark_folder(bench.configure(["preset=smoke", f"out_dir={tmp_path}", "evaluations=4"]))
 
 
 def test_robustness_conditions_scale_the_runs_own_world():
@@ -127,7 +133,7 @@ def test_robustness_conditions_scale_the_runs_own_world():
 
 
 def _smoke(tmp_path, *extra):
-    return ["preset=smoke", f"out={tmp_path}", *extra]
+    return ["preset=smoke", f"out_dir={tmp_path}", *extra]
 
 
 @pytest.mark.slow  # ~1 min: two benchmark runs of two cells
@@ -196,7 +202,7 @@ def test_smoke_preset_end_to_end(tmp_path):
         text=True,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "14 done, 0 resumable, 0 failed, 0 new" in proc.stdout
+    assert "14 done here, 0 resumable, 0 failed, 0 pending" in proc.stdout
     data = load_benchmark(tmp_path)
     assert len(data.records) == 14 and all(r.done for r in data.records)
     for r in data.records:
@@ -237,7 +243,7 @@ def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
     assert math.isfinite(ref["expert"]["mean_distance_sd"]) and ref["expert"]["mean_distance_sd"] > 0
 
 
-@pytest.mark.parametrize("preset", ["smoke", "quick", "paper"])
+@pytest.mark.parametrize("preset", ["smoke", "quick", "standard", "paper", "paper_literal"])
 def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
     """A bad override would fail cells hours into a cluster run: each cell's command must resolve."""
     from sdamarl.loop import configure
@@ -246,12 +252,16 @@ def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
     for cell in plan_cells(cfg):
         command = cell_command(cell, tmp_path / cell.name, cfg, resume=False)
         run_cfg = configure(ROOT / "recipes" / f"{cell.algorithm}.yaml", command[2:])
-        assert run_cfg.collector.total_frames == cfg.total_frames
+        assert run_cfg.collector.total_frames == budget(cfg, cell.scenario)
         assert run_cfg.env.scenario == cell.scenario and run_cfg.seed == cell.seed
-        if preset == "paper":
+        if preset.startswith("paper"):
             assert run_cfg.device == "cuda" and run_cfg.network.actor_hidden == 256
-            if cell.algorithm == "sdamarl":  # its own Table 1 preset
+            assert run_cfg.collector.total_frames == 1_600_000  # Table 1: 4 000 episodes x 400
+            if cell.algorithm == "sdamarl":  # its own Table 1 preset: the diffusion model sizes
                 assert run_cfg.algo.diffusion_interval == 1 and not run_cfg.network.share_eps
+            if cell.algorithm not in ("mappo", "ma_a3c"):  # the update ratio: learning / literal
+                ratio = (1024, 32) if preset == "paper" else (400, 1)
+                assert (run_cfg.algo.update_interval, run_cfg.algo.updates_per_step) == ratio, cell.name
 
 
 @pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it
@@ -326,7 +336,7 @@ def test_publish_writes_results_and_replaces_the_previous_figures(tmp_path):
     for name in ("convergence", "phases_4v2"):
         (tmp_path / f"{name}.png").write_bytes(name.encode())
         made[name] = str(tmp_path / f"{name}.png")
-    bench.publish(data, made, docs, "the command")
+    bench.publish_docs(data, made, docs, "the command")
     figs = docs / "figures" / "benchmark"
     assert sorted(p.name for p in figs.iterdir()) == ["convergence.png", "phases_4v2.png"]
     assert (figs / "convergence.png").read_bytes() == b"convergence"  # the new one

@@ -5,7 +5,8 @@ trains one as an ordinary run of its recipe, and running it (fresh, resumed, or 
     result = run_cell(cells[0], root, cfg)     # trains (or resumes) it; writes cell.json
 
 A cell's folder is an ordinary run folder (``config.yaml``, ``checkpoint.pt``, ``curve.json``,
-``metrics.json``, ``logs/``) plus ``cell.json`` (status, wall time, return code, command) and,
+``metrics.json``, ``logs/``) plus ``cell.json`` (status, wall time, return code, command, the code
+it ran on: :func:`sdamarl.benchmark.provenance.code_version`) and,
 after training, ``robustness.json``; the console output goes to ``seed<k>.log`` beside it. The
 training runs in a child process (``python recipes/<algorithm>.py ...``): a crash or a leak stays
 in that cell.
@@ -29,7 +30,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from sdamarl.benchmark.records import cell_folder, group_scenarios
+from sdamarl.benchmark.provenance import code_version, resumed_on
+from sdamarl.benchmark.records import budget, cell_folder, group_scenarios, scenario_seeds
 
 __all__ = ["REPO", "Cell", "cell_command", "plan_cells", "run_cell", "stop_live_cells"]
 
@@ -67,7 +69,7 @@ def plan_cells(cfg: DictConfig) -> list[Cell]:
     per_algo = cfg.get("algorithm_overrides") or {}
     cells = []
     for scenario in order:
-        for seed in cfg.seeds:
+        for seed in scenario_seeds(cfg, scenario):
             for group, scenarios in per_group.items():
                 if scenario not in scenarios:
                     continue
@@ -80,7 +82,9 @@ def plan_cells(cfg: DictConfig) -> list[Cell]:
 
 def cell_command(cell: Cell, folder: Path, cfg: DictConfig, resume: bool) -> list[str]:
     """``python recipes/<algorithm>.py ...`` for a fresh cell, or ``resume=<folder>`` for a
-    checkpointed one (a resumed run keeps its own config)."""
+    checkpointed one (a resumed run keeps its own config). The frames are the cell's budget
+    (:func:`~sdamarl.benchmark.records.budget`), the evaluation and checkpoint intervals that budget
+    over ``evaluations`` and ``checkpoints``."""
     script = REPO / "recipes" / f"{cell.algorithm}.py"
     if not script.exists():
         raise ValueError(f"group {cell.group!r}: no recipe {script.name} for algorithm {cell.algorithm!r}")
@@ -88,7 +92,7 @@ def cell_command(cell: Cell, folder: Path, cfg: DictConfig, resume: bool) -> lis
     threads = [f"threads={cfg.runner.threads}"] if cfg.runner.get("threads") else []
     if resume:
         return [sys.executable, str(script), f"resume={folder}", *threads, *quiet]
-    frames = int(cfg.total_frames)
+    frames = budget(cfg, cell.scenario)
     return [
         sys.executable,
         str(script),
@@ -139,7 +143,9 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
     resume = state == "resumable"
     command = cell_command(cell, folder, cfg, resume)
     timeout = cfg.runner.get("timeout_s")
-    previous = _read(folder / "cell.json").get("wall_s", 0.0) if resume else 0.0
+    before = _read(folder / "cell.json") if resume else {}
+    previous = before.get("wall_s", 0.0)
+    code = resumed_on(before.get("code"), code_version(REPO))  # what this piece runs on
     t0 = time.perf_counter()
     code = _run_logged(command, folder, timeout)
     wall = float(previous or 0.0) + time.perf_counter() - t0
@@ -152,6 +158,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
         "wall_s": wall,
         "resumed": resume,
         "command": command,
+        "code": code,
         "host": socket.gethostname(),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }
@@ -227,9 +234,17 @@ def _tail(path: Path, lines: int = 25) -> str:
         return ""
 
 
-def summarize_states(root: str | Path, cells: Sequence[Cell]) -> dict[str, list[str]]:
-    """Cell names by state (done / resumable / failed / new)."""
-    out: dict[str, list[str]] = {"done": [], "resumable": [], "failed": [], "new": []}
+def summarize_states(
+    root: str | Path, cells: Sequence[Cell], ledger: str | Path | None = None
+) -> dict[str, list[str]]:
+    """Cell names by state: ``ledger`` (in the results ledger ``ledger``: done on some machine),
+    else the local folder's done / resumable / failed / new."""
+    from sdamarl.benchmark.ledger import in_ledger
+
+    out: dict[str, list[str]] = {"ledger": [], "done": [], "resumable": [], "failed": [], "new": []}
     for c in cells:
-        out[cell_state(cell_folder(root, c.group, c.scenario, c.seed))].append(c.name)
+        if ledger is not None and in_ledger(ledger, c):
+            out["ledger"].append(c.name)
+        else:
+            out[cell_state(cell_folder(root, c.group, c.scenario, c.seed))].append(c.name)
     return out

@@ -11,7 +11,9 @@
 - :func:`ablation_figure` (Fig. 5): curves of the full model and each ablation, and the final score
   (mean of the last 3 evaluations) per group as bars with SD error bars.
 - :func:`phases_figure` (Fig. 7): one episode in 3-D split into approach, encircle and track
-  phases (:func:`phase_boundaries`).
+  phases (:func:`phase_boundaries`). The episode travels as :func:`episode_record` (rounded plain
+  numbers, the ``phases.json`` of a cell: :func:`phases_episode`), so that a report from the
+  results ledger, which keeps no checkpoint, draws the same figure as one from the run folder.
 
 Only finished cells are drawn (an interrupted run's shorter curve is left out); the seeds of a group
 are aligned on the evaluation frames they all share.
@@ -19,11 +21,13 @@ are aligned on the evaluation frames they all share.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -31,7 +35,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from sdamarl.benchmark.claims import C4_EXPERT_FRACTION, C5_RETURN_FRACTION, c4_threshold, c5_threshold
 from sdamarl.benchmark.records import BenchmarkData, CellRecord
@@ -41,12 +45,15 @@ __all__ = [
     "ablation_figure",
     "convergence_figure",
     "diffusion_steps_figure",
+    "episode_record",
     "group_curves",
     "make_all_figures",
     "mean_and_band",
     "ms_per_frame",
     "phase_boundaries",
+    "phases_episode",
     "phases_figure",
+    "record_rollout",
     "threshold_lines",
     "tracking_world",
 ]
@@ -66,6 +73,8 @@ ENCIRCLE_RADIUS = 0.25
 PHASES = ("initial phase: approach", "mid-phase: encircle", "final phase: track")
 _REFERENCES = (("expert", "scripted expert", "k"), ("random", "random policy", "0.5"))
 _DPI = 120
+#: a cell's Fig. 7 episode (:func:`phases_episode`)
+PHASES_FILE = "phases.json"
 
 
 def mean_and_band(
@@ -169,7 +178,7 @@ def convergence_figure(
     fig, axes = plt.subplots(
         nrows, ncols, figsize=(6.2 * ncols, 4.0 * nrows), squeeze=False, layout="constrained"
     )
-    scale, unit = _frames_unit(data)
+    scale, unit = _frames_unit(data, scenarios)
     counts = []
     for ax, scenario in zip(axes.flat, scenarios):
         counts += _draw_groups(ax, data, groups, scenario, metric, scale, reps)
@@ -183,7 +192,7 @@ def convergence_figure(
         ax.set_visible(False)
     _legend(fig, axes.flat)
     fig.suptitle(f"Convergence: {_metric_name(metric)} ({study} study)")
-    return _save(fig, path, _caption(data, counts))
+    return _save(fig, path, _caption(data, scenarios, counts))
 
 
 def diffusion_steps_figure(
@@ -216,7 +225,7 @@ def diffusion_steps_figure(
         width_ratios=(2,) * len(metrics) + (1,),
         layout="constrained",
     )
-    scale, unit = _frames_unit(data)
+    scale, unit = _frames_unit(data, scenarios)
     counts = []
     for row, scenario in zip(axes, scenarios):
         for left, metric in zip(row[:-1], metrics):
@@ -227,7 +236,7 @@ def diffusion_steps_figure(
             _style(left, f"{scenario}: {_metric_name(metric)}", unit, metric)
         right = row[-1]
         for i, g in enumerate(groups):
-            times = [ms_per_frame(r, data.total_frames) for r in data.cells(g, scenario)]
+            times = [ms_per_frame(r, data.frames(scenario)) for r in data.cells(g, scenario)]
             times = np.array([t for t in times if t is not None])
             if times.size:
                 sd = times.std(ddof=1) if times.size > 1 else 0.0
@@ -240,7 +249,7 @@ def diffusion_steps_figure(
     _legend(fig, axes[:, 0])
     fig.suptitle(f"Number of diffusion time steps T ({study} study)")
     note = "cells run two at a time, so wall times carry contention noise"
-    return _save(fig, path, _caption(data, counts, note))
+    return _save(fig, path, _caption(data, scenarios, counts, note))
 
 
 def ablation_figure(
@@ -267,7 +276,7 @@ def ablation_figure(
         height_ratios=(3, 2),
         layout="constrained",
     )
-    scale, unit = _frames_unit(data)
+    scale, unit = _frames_unit(data, scenarios)
     factor = _metric_scale(metric)
     counts = []
     for (top, bottom), scenario in zip(axes.T, scenarios):
@@ -285,7 +294,7 @@ def ablation_figure(
         bottom.grid(alpha=0.3, axis="y")
     _legend(fig, axes[0])
     fig.suptitle(f"Ablation: {_metric_name(metric)} ({study} study)")
-    return _save(fig, path, _caption(data, counts))
+    return _save(fig, path, _caption(data, scenarios, counts))
 
 
 def phase_boundaries(
@@ -336,6 +345,7 @@ def phases_figure(
     threshold: float = TRACKING_THRESHOLD,
     encircle_radius: float = ENCIRCLE_RADIUS,
     note: str = "",
+    world_label: int | None = None,
 ) -> Path:
     """Fig. 7: one episode of ``world`` in three 3-D panels, one per phase (:func:`phase_boundaries`).
 
@@ -343,7 +353,7 @@ def phases_figure(
     encircle: the last AUV captured; track: the episode's end). Each panel draws every path up to
     that end, thin, and each AUV's own segment of the phase bold; AUVs coloured by assigned target,
     targets dashed, obstacles as wireframe spheres. ``note`` (e.g. the run, seed and frames) is
-    added to the caption.
+    added to the caption; the title names ``world_label`` (default ``world``).
 
         phases_figure(load_run(folder).rollout(), "figures/phases_4v2.png", note="SDA-MARL seed 0")
     """
@@ -389,7 +399,8 @@ def phases_figure(
         if p == 0:
             ax.legend(loc="upper left", fontsize=7)
     n_agents, n_targets = auv.shape[1], tgt.shape[1]
-    fig.suptitle(f"Availability: {n_agents} AUVs tracking {n_targets} target(s), world {world}")
+    shown = world if world_label is None else world_label
+    fig.suptitle(f"Availability: {n_agents} AUVs tracking {n_targets} target(s), world {shown}")
     caption = (
         f"approach while normalised distance to the assigned target ≥ {encircle_radius:g}, encircle until "
         f"< {threshold:g} (capture), track afterwards; bold: the AUV's own phase segment, "
@@ -399,18 +410,94 @@ def phases_figure(
     return _save(fig, path, f"{note} · {caption}" if note else caption)
 
 
+def episode_record(
+    rollout: TensorDictBase, threshold: float = TRACKING_THRESHOLD, encircle_radius: float = ENCIRCLE_RADIUS
+) -> dict[str, Any]:
+    """The episode Fig. 7 draws from ``rollout`` (``[worlds, time]``), as plain JSON numbers: the
+    first world where every AUV reaches the track phase (:func:`tracking_world`; else world 0, with
+    ``"tracks": False``) up to the end of its first episode. Positions are rounded to 1 cm and
+    normalised distances to 1e-5: a few tens of kilobytes. :func:`record_rollout` reads it back."""
+    found = tracking_world(rollout, threshold, encircle_radius)
+    world = 0 if found is None else found
+    n_t = _episode_length(rollout, world)
+    ro = rollout[world]
+    obstacles = _obstacles(ro)
+    dist = ro["next", "agents", "info", "normalized_distance"][:n_t, :, 0]
+    assigned = ro["agents", "info", "assigned_target"][0].reshape(-1)
+    return {
+        "scenario": _scenario_of(rollout),
+        "world": world,
+        "tracks": found is not None,
+        "auv": np.round(_with_start(ro, ("agents", "info", "position"), n_t), 2).tolist(),
+        "targets": np.round(_with_start(ro, ("targets", "position"), n_t), 2).tolist(),
+        "distance": np.round(dist.detach().cpu().numpy(), 5).tolist(),
+        "assigned": [int(a) for a in assigned.tolist()],
+        "obstacles": [[np.round(c, 2).tolist(), round(float(r), 2)] for c, r in obstacles],
+    }
+
+
+def record_rollout(record: Mapping[str, Any]) -> TensorDictBase:
+    """The ``[1, T]`` rollout of an :func:`episode_record` (the keys :func:`phases_figure` reads)."""
+    auv = torch.tensor(record["auv"], dtype=torch.float32)  # [T + 1, N, 3]: the start, then each decision
+    targets = torch.tensor(record["targets"], dtype=torch.float32)
+    dist = torch.tensor(record["distance"], dtype=torch.float32).unsqueeze(-1)  # [T, N, 1]
+    n_t = dist.shape[0]
+    done = torch.zeros(n_t, 1, dtype=torch.bool)
+    done[-1] = True  # the record ends where its episode does
+    assigned = torch.tensor(record["assigned"]).expand(n_t, -1)
+    td = TensorDict(
+        {
+            "agents": {"info": {"position": auv[:-1], "assigned_target": assigned}},
+            "targets": {"position": targets[:-1]},
+            "next": {
+                "agents": {"info": {"position": auv[1:], "normalized_distance": dist}},
+                "targets": {"position": targets[1:]},
+                "done": done,
+            },
+        },
+        batch_size=[n_t],
+    )
+    if record["obstacles"]:
+        centres = torch.tensor([c for c, _ in record["obstacles"]], dtype=torch.float32)
+        radii = torch.tensor([r for _, r in record["obstacles"]], dtype=torch.float32)
+        td["obstacles"] = TensorDict(
+            {"position": centres.expand(n_t, -1, -1), "radius": radii.expand(n_t, -1)}, [n_t]
+        )
+    return td.unsqueeze(0)
+
+
+def phases_episode(folder: str | Path, episodes: int = 8) -> dict[str, Any] | None:
+    """The Fig. 7 episode of the run in ``folder``: its ``phases.json``, else an
+    :func:`episode_record` of one evaluation episode in each of ``episodes`` worlds of its
+    checkpointed policy (with the run's ``"frames"``), written there; None with neither."""
+    folder = Path(folder)
+    path = folder / PHASES_FILE
+    if path.exists():
+        return json.loads(path.read_text())
+    if not (folder / "checkpoint.pt").exists():
+        return None
+    from sdamarl.runs import load_run
+
+    run = load_run(folder, episodes=episodes)
+    record = {**episode_record(run.rollout()), "frames": int(run.frames)}
+    path.write_text(json.dumps(record, separators=(",", ":")) + "\n")
+    return record
+
+
 def make_all_figures(
     data: BenchmarkData,
     out_dir: str | Path,
     phases_rollout: TensorDictBase | Mapping[str, TensorDictBase] | None = None,
     reps: int = 2000,
     phases_note: str = "",
+    phases_episodes: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, Path]:
     """Write ``convergence.png``, ``diffusion_steps.png``, ``ablation.png`` (each skipped, with a
     printed note, when its study is absent or has no finished cell) and ``phases_<scenario>.png``
     for a rollout (or ``{scenario: rollout}``; the scenario of a bare rollout is read from its
-    agent and target counts, ``4v2``; ``phases_note``, e.g. the run, goes into its caption).
-    Returns ``{figure name: path}`` of those written.
+    agent and target counts, ``4v2``) or ``phases_episodes`` (``{scenario: episode_record}``);
+    ``phases_note``, e.g. the run, goes into its caption. Either way the figure is drawn from the
+    episode's record (:func:`episode_record`). Returns ``{figure name: path}`` of those written.
 
         paths = make_all_figures(load_benchmark("runs/benchmark-quick"), "runs/benchmark-quick/figures")
     """
@@ -428,18 +515,20 @@ def make_all_figures(
             print(f"figures: skipped {name}.png: no finished cell in the {study!r} study")
         else:
             out[name] = draw(data, out_dir / f"{name}.png", study=study, reps=reps)
+    episodes = dict(phases_episodes or {})
     if phases_rollout is not None:
         if isinstance(phases_rollout, TensorDictBase):
             phases_rollout = {_scenario_of(phases_rollout): phases_rollout}
-        for scenario, ro in phases_rollout.items():
-            world = tracking_world(ro)
-            how = f"world {world}: the first evaluation world where every AUV reaches the track phase"
-            if world is None:
-                world, how = 0, "world 0 (no evaluation world has every AUV in the track phase)"
-            note = "; ".join(x for x in (phases_note, how) if x)
-            out[f"phases_{scenario}"] = phases_figure(
-                ro, out_dir / f"phases_{scenario}.png", world=world, note=note
-            )
+        episodes.update({scenario: episode_record(ro) for scenario, ro in phases_rollout.items()})
+    for scenario, episode in episodes.items():
+        world = episode["world"]
+        how = f"world {world}: the first evaluation world where every AUV reaches the track phase"
+        if not episode["tracks"]:
+            how = f"world {world} (no evaluation world has every AUV in the track phase)"
+        note = "; ".join(x for x in (phases_note, how) if x)
+        out[f"phases_{scenario}"] = phases_figure(
+            record_rollout(episode), out_dir / f"phases_{scenario}.png", note=note, world_label=world
+        )
     return out
 
 
@@ -522,27 +611,31 @@ def _legend(fig: plt.Figure, axes: Sequence[plt.Axes]) -> None:
         fig.legend(handles.values(), handles.keys(), loc="outside right center", fontsize=9)
 
 
-def _caption(data: BenchmarkData, counts: list[int], note: str = "") -> str:
+def _caption(data: BenchmarkData, scenarios: Sequence[str], counts: list[int], note: str = "") -> str:
     low, high = min(counts, default=0), max(counts, default=0)
     n = f"{low}–{high}" if low != high else str(high)
+    planned = max((len(data.scenario_seeds(sc)) for sc in scenarios), default=len(data.seeds))
     text = (
-        f"budget {data.total_frames:,} frames per run · {n} finished seed(s) per curve "
-        f"(of {len(data.seeds)}) · mean and 95 % percentile-bootstrap CI over seeds"
+        f"budget {data.budget_text(scenarios)} · {n} finished seed(s) per curve "
+        f"(of {planned}) · mean and 95 % percentile-bootstrap CI over seeds"
     )
     return f"{text} · {note}" if note else text
 
 
 def _save(fig: plt.Figure, path: str | Path, caption: str) -> Path:
+    """Save ``fig`` as a PNG without the matplotlib version in its metadata: the same figure is the
+    same bytes on any machine with the same fonts (a report rebuilds byte for byte)."""
     fig.supxlabel(caption, fontsize=8, style="italic")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=_DPI, bbox_inches="tight")
+    fig.savefig(path, dpi=_DPI, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
     return path
 
 
-def _frames_unit(data: BenchmarkData) -> tuple[float, str]:
-    return (1e6, "millions") if data.total_frames >= 2_000_000 else (1e3, "thousands")
+def _frames_unit(data: BenchmarkData, scenarios: Sequence[str]) -> tuple[float, str]:
+    most = max((data.frames(sc) for sc in scenarios), default=data.total_frames)
+    return (1e6, "millions") if most >= 2_000_000 else (1e3, "thousands")
 
 
 def _metric_scale(metric: str) -> float:

@@ -8,9 +8,13 @@ A benchmark folder (written by ``recipes/benchmark.py``)::
     benchmark.yaml                               the resolved benchmark config (groups, studies, ...)
     cells/<group>/<scenario>/seed<k>/            an ordinary run folder of the group's recipe
     cells/<group>/<scenario>/seed<k>.log         its console output (training and robustness)
-        cell.json                                {"status": "done" | "failed", "wall_s", "command", ...}
+        cell.json                                {"status": "done" | "failed", "wall_s", "command",
+                                                  "code": what it ran on (provenance.py), ...}
         robustness.json                          {condition: tracking metrics} of the trained policy
     reference/<scenario>/metrics.json            {"expert": metrics, "random": metrics} on the eval worlds
+
+The results ledger (:mod:`sdamarl.benchmark.ledger`) holds the same small files of the finished
+cells without the ``cells/`` level; :func:`benchmark_data` reads either layout.
 
 A cell is one (group, scenario, seed); a *group* is one configuration (an algorithm and its
 overrides: ``sdamarl``, ``maddpg``, ``sdamarl_T10``, ``sdamarl_no_bc``, ...) and a *study* an
@@ -19,20 +23,34 @@ be in several studies (the default SDA-MARL is T = 5 of the sweep and the full m
 ablation), and its cells are trained once.
 
 A seed's score on a metric is :meth:`CellRecord.score`: the mean of the run's last three
-evaluations (``metrics.json``'s ``mean_last_3``), not one noisy point.
+evaluations (``metrics.json``'s ``mean_last_3``), not one noisy point. A cell's frame budget is
+:func:`budget` (``budgets[scenario]``, else ``total_frames``), its scenario's seeds
+:func:`scenario_seeds` (``seeds_per_scenario[scenario]``, else ``seeds``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from omegaconf import OmegaConf
 
-__all__ = ["BenchmarkData", "CellRecord", "GroupSpec", "load_benchmark"]
+from sdamarl.benchmark.provenance import is_older, newest
+
+__all__ = [
+    "BenchmarkData",
+    "CellRecord",
+    "GroupSpec",
+    "benchmark_data",
+    "budget",
+    "load_benchmark",
+    "read_cell",
+    "scenario_seeds",
+]
 
 #: metrics.json's key of the seed score (the mean of the last 3 evaluations)
 SCORE_KEY = "mean_last_3"
@@ -64,6 +82,7 @@ class CellRecord:
     curve: list[dict[str, float]] | None = None  # curve.json: every evaluation, with frames, wall_s
     robustness: dict[str, dict[str, float]] | None = None  # robustness.json
     wall_s: float | None = None  # wall time of the cell's training process (cell.json)
+    code: dict[str, Any] | None = None  # cell.json's "code": what it ran on (provenance.code_version)
 
     @property
     def done(self) -> bool:
@@ -102,6 +121,38 @@ class BenchmarkData:
     records: list[CellRecord]
     references: dict[str, dict[str, dict[str, float]]]  # scenario -> {"expert"|"random": metrics}
     scenarios_of: dict[str, list[str]] = field(default_factory=dict)  # study -> its scenarios
+    budgets: dict[str, int] = field(default_factory=dict)  # scenario -> frames per cell (else total_frames)
+    seeds_of: dict[str, list[int]] = field(default_factory=dict)  # scenario -> its seeds (else seeds)
+    newest_code: dict[str, Any] | None = None  # the newest code of its cells (provenance.newest)
+
+    def frames(self, scenario: str) -> int:
+        """The frame budget of a cell on ``scenario``."""
+        return int(self.budgets.get(scenario, self.total_frames))
+
+    def scenario_seeds(self, scenario: str) -> list[int]:
+        """The seeds planned on ``scenario``."""
+        return list(self.seeds_of.get(scenario, self.seeds))
+
+    def budget_text(self, scenarios: Sequence[str] | None = None) -> str:
+        """``"160,000 frames per cell"``, or per scenario where the budgets of ``scenarios``
+        (default: the main ones) differ: ``"2v1 1,024,000 / 4v2 1,536,000 frames per cell"``."""
+        frames = {sc: self.frames(sc) for sc in (self.scenarios if scenarios is None else scenarios)}
+        if len(set(frames.values())) <= 1:
+            return f"{next(iter(frames.values()), self.total_frames):,} frames per cell"
+        return " / ".join(f"{sc} {f:,}" for sc, f in frames.items()) + " frames per cell"
+
+    def seeds_text(self) -> str:
+        """``"0, 1, 2, 3, 4"``, with the scenarios that have their own seeds: ``"...; 8v3: 0, 1, 2"``."""
+        own = [
+            f"{sc}: {', '.join(map(str, s))}"
+            for sc, s in self.seeds_of.items()
+            if list(s) != list(self.seeds)
+        ]
+        return "; ".join([", ".join(map(str, self.seeds)), *own])
+
+    def older(self, record: CellRecord) -> bool:
+        """Whether ``record`` ran on older code than the newest of this data (:mod:`provenance`)."""
+        return is_older(record.code, self.newest_code)
 
     def cells(self, group: str, scenario: str, done_only: bool = True) -> list[CellRecord]:
         """The records of ``group`` on ``scenario``, by seed."""
@@ -122,10 +173,11 @@ class BenchmarkData:
         return float(value) if value is not None and math.isfinite(float(value)) else None
 
     def remaining_seconds(self, workers: int = 1) -> tuple[float, int]:
-        """(estimated wall seconds, cells) left: each unfinished cell costs the median wall time of
-        the finished cells of its group and scenario, else of its scenario, else of all; the sum is
-        shared by ``workers``. NaN while no cell has finished."""
-        done = [r for r in self.records if r.done and r.wall_s]
+        """(estimated wall seconds, cells) left: each unfinished cell costs its frame budget times
+        the median wall seconds per budget frame of the finished cells of its group and scenario,
+        else of its scenario, else of all; the sum is shared by ``workers``. NaN while no cell has
+        finished."""
+        done = [(r, r.wall_s / self.frames(r.scenario)) for r in self.records if r.done and r.wall_s]
         left = [r for r in self.records if not r.done]
         if not done:
             return math.nan, len(left)
@@ -134,12 +186,14 @@ class BenchmarkData:
             xs = sorted(xs)
             return (xs[(len(xs) - 1) // 2] + xs[len(xs) // 2]) / 2
 
-        everything = median([r.wall_s for r in done])
+        everything = median([rate for _, rate in done])
         total = 0.0
         for r in left:
-            same = [d.wall_s for d in done if d.group == r.group and d.scenario == r.scenario]
-            scen = [d.wall_s for d in done if d.scenario == r.scenario]
-            total += median(same) if same else median(scen) if scen else everything
+            same = [rate for d, rate in done if d.group == r.group and d.scenario == r.scenario]
+            scen = [rate for d, rate in done if d.scenario == r.scenario]
+            total += (median(same) if same else median(scen) if scen else everything) * self.frames(
+                r.scenario
+            )
         return total / max(1, workers), len(left)
 
     def study_scenarios(self, study: str) -> list[str]:
@@ -155,8 +209,8 @@ def _json(path: Path) -> Any:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def read_cell(root: Path, group: str, scenario: str, seed: int) -> CellRecord:
-    folder = cell_folder(root, group, scenario, seed)
+def read_cell(folder: Path, group: str, scenario: str, seed: int) -> CellRecord:
+    """The record of the cell whose files are in ``folder`` (a run folder or a ledger cell)."""
     cell = _json(folder / "cell.json") or {}
     metrics = _json(folder / "metrics.json")
     status = cell.get("status", "pending")
@@ -175,6 +229,7 @@ def read_cell(root: Path, group: str, scenario: str, seed: int) -> CellRecord:
         curve=_json(folder / "curve.json"),
         robustness=_json(folder / "robustness.json"),
         wall_s=None if wall is None or (isinstance(wall, float) and math.isnan(wall)) else float(wall),
+        code=cell.get("code"),
     )
 
 
@@ -199,23 +254,54 @@ def load_benchmark(root: str | Path) -> BenchmarkData:
     if not (root / "benchmark.yaml").exists():
         raise ValueError(f"{str(root)!r} is not a benchmark folder (no benchmark.yaml)")
     cfg = OmegaConf.load(root / "benchmark.yaml")
+    return benchmark_data(cfg, root, lambda g, sc, seed: cell_folder(root, g, sc, seed), root / "reference")
+
+
+def benchmark_data(
+    cfg: Any,
+    root: Path,
+    folder_of: Callable[[str, str, int], Path],
+    reference: Path,
+    codes: Iterable[dict[str, Any] | None] | None = None,
+) -> BenchmarkData:
+    """Every cell that ``cfg`` (a benchmark config) plans, read from ``folder_of(group, scenario,
+    seed)``, and the reference rows in ``reference/<scenario>/metrics.json``. The newest code (what
+    marks a cell older) is the newest of ``codes`` (default: of these finished cells')."""
     groups = groups_from_config(cfg)
     studies = {s: list(g) for s, g in cfg.studies.items() if g}  # an empty study is left out
     scenarios, seeds = list(cfg.scenarios), [int(s) for s in cfg.seeds]
     records = [
-        read_cell(root, g, sc, seed)
+        read_cell(folder_of(g, sc, seed), g, sc, seed)
         for g, scs in group_scenarios(cfg).items()
         for sc in scs
-        for seed in seeds
+        for seed in scenario_seeds(cfg, sc)
     ]
     per_study = {s: study_scenarios(cfg, s) for s in studies}
+    every = list(dict.fromkeys([*scenarios, *(s for ss in per_study.values() for s in ss)]))
     refs = {}
-    for sc in dict.fromkeys(s for ss in per_study.values() for s in ss):
-        m = _json(root / "reference" / sc / "metrics.json")
+    for sc in every:
+        m = _json(reference / sc / "metrics.json")
         if m is not None:
             refs[sc] = m
-    frames = int(cfg.total_frames)
-    return BenchmarkData(root, groups, studies, scenarios, seeds, frames, records, refs, per_study)
+    own_seeds = cfg.get("seeds_per_scenario") or {}
+    return BenchmarkData(
+        root, groups, studies, scenarios, seeds, int(cfg.total_frames), records, refs, per_study,
+        budgets={sc: budget(cfg, sc) for sc in every},
+        seeds_of={sc: scenario_seeds(cfg, sc) for sc in own_seeds},
+        newest_code=newest(r.code for r in records if r.done) if codes is None else newest(codes),
+    )  # fmt: skip
+
+
+def budget(cfg: Any, scenario: str) -> int:
+    """Frames per cell on ``scenario``: ``budgets[scenario]``, else ``total_frames``."""
+    own = cfg.get("budgets") or {}
+    return int(own[scenario]) if scenario in own else int(cfg.total_frames)
+
+
+def scenario_seeds(cfg: Any, scenario: str) -> list[int]:
+    """The seeds of the cells on ``scenario``: ``seeds_per_scenario[scenario]``, else ``seeds``."""
+    own = cfg.get("seeds_per_scenario") or {}
+    return [int(s) for s in (own[scenario] if scenario in own else cfg.seeds)]
 
 
 def study_scenarios(cfg: Any, study: str) -> list[str]:

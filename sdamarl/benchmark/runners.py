@@ -24,14 +24,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from sdamarl.benchmark.cells import Cell, run_cell, stop_live_cells
 
-__all__ = ["RUNNERS", "run_cells"]
+__all__ = ["RUNNERS", "print_report", "run_cells"]
 
 RUNNERS = ("local", "ray")
 
 Report = Callable[[dict[str, Any], int, int], None]
 
 
-def _print_report(result: dict[str, Any], done: int, total: int) -> None:
+def print_report(result: dict[str, Any], done: int, total: int) -> None:
     extra = f" ({result['wall_s'] / 60:.1f} min)" if "wall_s" in result else ""
     skipped = " (already done)" if result.get("skipped") else ""
     print(f"[{done}/{total}] {result['cell']}: {result['status']}{skipped}{extra}", flush=True)
@@ -40,7 +40,7 @@ def _print_report(result: dict[str, Any], done: int, total: int) -> None:
 
 
 def run_cells(
-    cells: Sequence[Cell], root: str | Path, cfg: DictConfig, report: Report = _print_report
+    cells: Sequence[Cell], root: str | Path, cfg: DictConfig, report: Report = print_report
 ) -> list[dict[str, Any]]:
     """Run ``cells`` with ``cfg.runner.kind``; returns one result dict per cell (in finish order)."""
     kind = cfg.runner.kind

@@ -28,6 +28,7 @@ from sdamarl.benchmark.stats import HIGHER_IS_BETTER, bootstrap_ci, mean_sd, pro
 __all__ = [
     "REFERENCE_LABELS",
     "TABLE_METRICS",
+    "all_scenarios",
     "format_value",
     "robustness_table",
     "study_table",
@@ -46,10 +47,12 @@ PERCENT_METRICS = ("tracking_accuracy", "capture_rate", "obstacle_violation_rate
 MARL_EVAL_ENV = "auv_tracking"
 
 CSV_COLUMNS = (
-    "group", "label", "kind", "scenario", "metric", "n", "n_nan", "pending", "failed", "scores",
+    "group", "label", "kind", "scenario", "metric", "n", "n_nan", "pending", "failed", "older", "scores",
     "mean", "sd", "iqm", "iqm_low", "iqm_high", "versus", "poi", "poi_low", "poi_high",
     "paper_mean", "paper_sd",
 )  # fmt: skip
+#: after a seed's score in the per-seed tables: the cell ran on older code (provenance.py)
+OLDER_MARK = "†"
 NONE = "—"
 
 
@@ -81,7 +84,8 @@ def study_table(
     the expert and random reference rows of each scenario × metric.
 
     ``n`` counts finished seeds; NaN seed scores (e.g. a tracking-phase metric with no capture) are
-    kept in ``scores`` and left out of the statistics (``n_nan``). ``poi`` is P(the study's first
+    kept in ``scores`` and left out of the statistics (``n_nan``); ``older`` counts the finished
+    seeds that ran on older code than the newest (:meth:`BenchmarkData.older`). ``poi`` is P(the study's first
     group better than this one) with its CI (None for the first group and reference rows); ``paper_*``
     are filled for the main study only. Reference rows have ``kind="reference"``, their ``n`` is the
     number of pooled evaluation episodes where the reference metrics say it (``episodes``).
@@ -102,6 +106,7 @@ def study_table(
             if not data.cells(group, sc, done_only=False):
                 continue  # the group is not run on this scenario
             pending, failed = _status_counts(data, group, sc)
+            older = sum(data.older(c) for c in data.cells(group, sc))
             for metric in metrics:
                 scores = data.scores(group, sc, metric)
                 finite = _finite(scores)
@@ -109,7 +114,7 @@ def study_table(
                 row.update(
                     group=group, label=data.label(group), kind="trained", scenario=sc, metric=metric,
                     n=len(scores), n_nan=len(scores) - len(finite), pending=pending, failed=failed,
-                    scores=scores, versus=data.label(first),
+                    older=older, scores=scores, versus=data.label(first),
                 )  # fmt: skip
                 if group != first:
                     ref = _finite(data.scores(first, sc, metric))
@@ -132,7 +137,7 @@ def study_table(
                 value, sd = ref.get(metric), ref.get(f"{metric}_sd")
                 row.update(
                     group=name, label=label, kind="reference", scenario=sc, metric=metric,
-                    n=ref.get("episodes"), n_nan=0, pending=0, failed=0,
+                    n=ref.get("episodes"), n_nan=0, pending=0, failed=0, older=0,
                     scores=[] if value is None else [float(value)],
                     mean=None if value is None else float(value), sd=None if sd is None else float(sd),
                 )  # fmt: skip
@@ -258,14 +263,15 @@ def to_markdown(
 def seed_table(data: BenchmarkData, study: str, metric: str, heading: str = "###") -> str:
     """Every seed's score of ``metric`` (the mean of its last evaluations), one row per group of
     ``study`` in the tables' order and one column per seed and scenario: the numbers behind each
-    mean ± SD. Unfinished seeds print "·"."""
+    mean ± SD. Unfinished seeds print "·", a seed run on older code than the newest gets
+    :data:`OLDER_MARK`."""
     if study not in data.studies:
         raise ValueError(f"unknown study {study!r}; allowed: {sorted(data.studies)}")
     _check_metrics([metric])
     scenarios = data.study_scenarios(study)
     order = _row_order([{"group": g, "kind": "trained"} for g in data.studies[study]])
     unit = " (%)" if metric in PERCENT_METRICS else ""
-    header = ["Algorithm"] + [f"{sc} seed {k}" for sc in scenarios for k in data.seeds]
+    header = ["Algorithm"] + [f"{sc} seed {k}" for sc in scenarios for k in data.scenario_seeds(sc)]
     lines = [
         f"{heading} Per-seed scores: `{metric}`{unit}",
         "",
@@ -275,9 +281,14 @@ def seed_table(data: BenchmarkData, study: str, metric: str, heading: str = "###
     for group in order:
         cells = [data.label(group)]
         for sc in scenarios:
-            done = {r.seed: r.score(metric) for r in data.cells(group, sc)}
-            cells += [format_value(done[k], metric) if k in done else "·" for k in data.seeds]
+            done = {
+                r.seed: format_value(r.score(metric), metric) + OLDER_MARK * data.older(r)
+                for r in data.cells(group, sc)
+            }
+            cells += [done.get(k, "·") for k in data.scenario_seeds(sc)]
         lines.append("| " + " | ".join(cells) + " |")
+    if any(data.older(r) for g in data.studies[study] for sc in scenarios for r in data.cells(g, sc)):
+        lines += ["", f"{OLDER_MARK}: the cell ran on older code than the newest of the benchmark's cells."]
     return "\n".join(lines) + "\n"
 
 
@@ -292,6 +303,11 @@ def _notes(mrows: list[dict[str, Any]]) -> list[str]:
     ]  # fmt: skip
     if unfinished:
         notes.append("Seeds not finished: " + "; ".join(unfinished) + ".")
+    older = [f"{r['label']} {r['scenario']} ({r['older']})" for r in mrows if r.get("older")]
+    if older:
+        notes.append(
+            "Seeds run on older code than the newest of the benchmark's cells: " + ", ".join(older) + "."
+        )
     nans = [f"{r['label']} {r['scenario']} ({r['n_nan']})" for r in mrows if r.get("n_nan")]
     if nans:
         notes.append("Seeds with a NaN score, left out of the statistics: " + ", ".join(nans) + ".")
@@ -333,7 +349,7 @@ def to_marl_eval_json(data: BenchmarkData, path: str | Path, groups: Sequence[st
     if bad:
         raise ValueError(f"unknown group(s) {bad}; allowed: {sorted(data.groups)}")
     out: dict[str, dict] = {MARL_EVAL_ENV: {}}
-    for sc in _all_scenarios(data):
+    for sc in all_scenarios(data):
         task = {}
         for group in groups:
             runs = {}
@@ -356,7 +372,7 @@ def to_marl_eval_json(data: BenchmarkData, path: str | Path, groups: Sequence[st
     return out
 
 
-def _all_scenarios(data: BenchmarkData) -> list[str]:
+def all_scenarios(data: BenchmarkData) -> list[str]:
     """Every scenario of any study, the main ``scenarios`` first."""
     return list(
         dict.fromkeys([*data.scenarios, *(s for st in data.studies for s in data.study_scenarios(st))])
@@ -393,7 +409,7 @@ def robustness_table(
     if bad:
         raise ValueError(f"unknown group(s) {bad}; allowed: {sorted(data.groups)}")
     out = []
-    for sc in _all_scenarios(data):
+    for sc in all_scenarios(data):
         cells = {g: [c for c in data.cells(g, sc) if c.robustness] for g in group_order}
         conditions = sorted(
             {k for cs in cells.values() for c in cs for k in c.robustness}, key=_condition_key

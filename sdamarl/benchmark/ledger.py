@@ -1,0 +1,227 @@
+"""The results ledger: every finished cell's small files, committed, so that any clone rebuilds the
+report and a benchmark continues on another machine from what is committed.
+
+    <ledger>/<preset>/benchmark.yaml                      what a cell is (budgets, overrides, groups)
+    <ledger>/<preset>/<group>/<scenario>/seed<k>/
+        metrics.json  curve.json  robustness.json         copied from the cell's run folder
+        config.yaml                                       its resolved config, machine paths removed
+        cell.json                                         status, wall time, frames, command, code
+        phases.json                                       Fig. 7's episode (cells of ``phases`` only)
+    <ledger>/<preset>/reference/<scenario>/metrics.json   the expert and random reference rows
+
+Kilobytes per cell: never a checkpoint or a log. ``<ledger>`` is the config's ``ledger`` (the
+repository's ``results/`` by default). In ``cell.json`` and ``config.yaml`` the cell's own folder
+reads ``<cell>``, paths inside the repository are relative to it and any other absolute path reads
+``<path>``: the ledger holds no path of any machine.
+
+    ledger = ledger_folder(cfg)               # None when cfg.ledger is null
+    publish(root, ledger, cfg, cells)         # copy the finished cells of the benchmark folder root
+    data = load_ledger(ledger, cfg)           # BenchmarkData of cfg's cells, from the ledger alone
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from sdamarl.benchmark.cells import REPO, Cell, cell_state
+from sdamarl.benchmark.provenance import code_version
+from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
+
+__all__ = [
+    "CELL_FILES",
+    "MACHINE_KEYS",
+    "in_ledger",
+    "ledger_cell",
+    "ledger_config",
+    "ledger_folder",
+    "load_ledger",
+    "merged_data",
+    "neutral",
+    "publish",
+]
+
+#: the files of a finished cell that the ledger keeps (those that exist)
+CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json")
+#: benchmark config keys that say where and how this machine runs, not what a cell is
+MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit")
+#: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
+CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished")
+_ABSOLUTE = re.compile(r"(?<![\w.<>-])/[^\s,;:'\"\]]+")
+
+
+def ledger_folder(cfg: DictConfig) -> Path | None:
+    """``<ledger>/<preset>`` (a relative ``ledger`` is under the repository), None without a ledger."""
+    where = cfg.get("ledger")
+    if not where:
+        return None
+    base = Path(str(where))
+    return (base if base.is_absolute() else REPO / base) / str(cfg.preset)
+
+
+def ledger_cell(ledger: str | Path, group: str, scenario: str, seed: int) -> Path:
+    return Path(ledger) / group / scenario / f"seed{seed}"
+
+
+def in_ledger(ledger: str | Path, cell: Cell) -> bool:
+    """Whether ``cell`` is done in the ledger (its metrics and a done ``cell.json``)."""
+    folder = ledger_cell(ledger, cell.group, cell.scenario, cell.seed)
+    return cell_state(folder) == "done"
+
+
+def ledger_config(cfg: DictConfig) -> DictConfig:
+    """``cfg`` without :data:`MACHINE_KEYS`: what the ledger's ``benchmark.yaml`` holds."""
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    return OmegaConf.create({k: v for k, v in plain.items() if k not in MACHINE_KEYS})
+
+
+def neutral(value: Any, folder: Path | None = None) -> Any:
+    """``value`` (a string, or lists and dicts of them) without machine paths: the cell ``folder``
+    reads ``<cell>``, a path in the repository is relative to it, any other absolute path ``<path>``."""
+    if isinstance(value, dict):
+        return {k: neutral(v, folder) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [neutral(v, folder) for v in value]
+    if not isinstance(value, str):
+        return value
+    for f in {str(folder), str(folder.resolve())} if folder is not None else ():
+        value = value.replace(f, "<cell>")
+    for repo in {str(REPO), str(REPO.resolve())}:
+        value = re.sub(re.escape(repo + os.sep), "", value)
+        value = re.sub(re.escape(repo) + r"(?![\w.-])", ".", value)
+    return _ABSOLUTE.sub("<path>", value)
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+def _write_if_changed(path: Path, text: str) -> None:
+    if not path.exists() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def publish(
+    root: str | Path,
+    ledger: str | Path,
+    cfg: DictConfig,
+    cells: Sequence[Cell],
+    commit: str | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, list[str]]:
+    """Copy each of ``cells`` that is done in the benchmark folder ``root`` and not yet in the
+    ledger into it, with the reference rows the ledger lacks; write the ledger's
+    ``benchmark.yaml``. Returns ``{"published": [...], "in ledger": [...], "not done": [...]}``.
+
+    A cell records the code it ran on (``cell.json``'s ``code``); for a folder made before that,
+    ``commit`` (a sha) is the commit its cells ran on. Without either, nothing is published and a
+    ``ValueError`` names the cells. The caller checks that ``cfg`` is the ledger's own config."""
+    root, ledger = Path(root), Path(ledger)
+    out: dict[str, list[str]] = {"published": [], "in ledger": [], "not done": []}
+    todo = []
+    for c in cells:
+        if in_ledger(ledger, c):
+            out["in ledger"].append(c.name)
+        elif cell_state(cell_folder(root, c.group, c.scenario, c.seed)) == "done":
+            todo.append(c)
+        else:
+            out["not done"].append(c.name)
+    given = None
+    if commit:
+        given = code_version(REPO, str(commit))
+        if given is None:
+            raise ValueError(
+                f"bad value for 'commit': {commit!r} is not a commit of this repository ({REPO.name})"
+            )
+    unknown = [
+        c.name
+        for c in todo
+        if not _read(cell_folder(root, c.group, c.scenario, c.seed) / "cell.json").get("code")
+    ]
+    if unknown and given is None:
+        raise ValueError(
+            f"{len(unknown)} finished cells record no commit (they ran before cells recorded one), e.g. "
+            f"{unknown[:3]}: give the commit they ran on, commit=<sha>"
+        )
+    _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg)))
+    for c in todo:
+        _publish_cell(root, ledger, cfg, c, given)
+        out["published"].append(c.name)
+    for ref in sorted((root / "reference").glob("*/metrics.json")):
+        target = ledger / "reference" / ref.parent.name / "metrics.json"
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(ref, target)
+    if out["published"]:
+        log(f"ledger {neutral(str(ledger))}: published {len(out['published'])} cells")
+    return out
+
+
+def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: dict | None) -> None:
+    from sdamarl.benchmark.figures import phases_episode
+
+    folder = cell_folder(root, cell.group, cell.scenario, cell.seed)
+    ph = cfg.get("phases")
+    if ph and (cell.group, cell.scenario) == (ph.group, ph.scenario):
+        phases_episode(folder)  # Fig. 7's episode, from the checkpoint the ledger does not keep
+    target = ledger_cell(ledger, cell.group, cell.scenario, cell.seed)
+    if target.exists():  # a half-written cell of an interrupted publish
+        shutil.rmtree(target)
+    target.mkdir(parents=True)
+    for name in CELL_FILES:
+        if (folder / name).exists():
+            shutil.copyfile(folder / name, target / name)
+    run_cfg = OmegaConf.load(folder / "config.yaml")
+    OmegaConf.set_struct(run_cfg, False)
+    for key in ("out_dir", "resume"):  # where this machine kept it
+        if key in run_cfg:
+            run_cfg[key] = None
+    (target / "config.yaml").write_text(
+        OmegaConf.to_yaml(OmegaConf.create(neutral(OmegaConf.to_container(run_cfg), folder)))
+    )
+    info = _read(folder / "cell.json")
+    kept = {k: info[k] for k in CELL_KEYS if k in info}
+    command = list(info.get("command") or ())
+    if command and (command[0] == sys.executable or Path(command[0]).name.startswith("python")):
+        command[0] = "python"
+    kept.update(
+        frames=budget(cfg, cell.scenario), command=neutral(command, folder), code=info.get("code") or given
+    )
+    (target / "cell.json").write_text(json.dumps(kept, indent=2) + "\n")  # last: the cell is done now
+
+
+def load_ledger(ledger: str | Path, cfg: DictConfig) -> BenchmarkData:
+    """Every cell ``cfg`` plans, read from the ledger alone (a cell not in it is pending), and its
+    reference rows. The newest code is the newest of every cell of the ledger (``provenance``)."""
+    ledger = Path(ledger)
+    codes = [_read(p).get("code") for p in sorted(ledger.glob("*/*/seed*/cell.json"))]
+    return benchmark_data(
+        cfg, ledger, lambda g, sc, s: ledger_cell(ledger, g, sc, s), ledger / "reference", codes
+    )
+
+
+def merged_data(root: str | Path, ledger: str | Path | None, cfg: DictConfig) -> BenchmarkData:
+    """Every cell ``cfg`` plans: from the ledger where it is done there, else from the benchmark
+    folder ``root`` (for the time left: a ledger cell's wall time counts as any other's)."""
+    root = Path(root)
+
+    def folder_of(group: str, scenario: str, seed: int) -> Path:
+        if ledger is not None:
+            own = ledger_cell(ledger, group, scenario, seed)
+            if cell_state(own) == "done":
+                return own
+        return cell_folder(root, group, scenario, seed)
+
+    return benchmark_data(cfg, root, folder_of, root / "reference")

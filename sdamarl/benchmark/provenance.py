@@ -1,0 +1,99 @@
+"""What code a benchmark cell ran on, and which cells ran on older code than the newest.
+
+    code_version(repo)                    # {"commit", "commit_time", "code", "dirty"} of HEAD
+    code_version(repo, commit="1a2b3c4")  # an earlier commit's (``action=publish commit=...``)
+    is_older(record.code, newest(r.code for r in records))
+
+A cell's ``cell.json`` records :func:`code_version` of the repository its recipe runs from, taken
+when its training process starts:
+
+- ``commit``: ``git rev-parse HEAD``; ``commit_time``: its committer time (UTC, ISO 8601).
+- ``code``: a fingerprint of what decides a cell's numbers: the git trees of :data:`CODE_PATHS`
+  (``sdamarl/``, ``envs/``, ``recipes/``) at that commit. Docs, tests and the results ledger are
+  left out, so a commit that only adds ledger entries or docs keeps the fingerprint.
+- ``dirty``: the working tree had uncommitted changes to tracked files under those folders (the
+  fingerprint then does not say exactly what ran); ``None`` where unknown (a commit given by hand).
+- ``earlier``: the commits of earlier pieces of a cell resumed on other code (absent otherwise).
+
+**Older code.** Among a set of cells (a preset's ledger), the newest code is that of the cell whose
+commit has the latest commit time (ties: the larger sha, so every clone picks the same one). A cell
+ran on older code when its fingerprint differs from the newest one's, or when part of it was trained
+on other code (``earlier``). Both are read from the cells' own ``cell.json``: a report marks the same
+cells on any clone, whatever commit that clone has checked out.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import subprocess
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CODE_PATHS", "code_version", "is_older", "newest", "resumed_on"]
+
+#: the folders whose content decides a cell's numbers (their git trees make the fingerprint)
+CODE_PATHS = ("sdamarl", "envs", "recipes")
+
+
+def _git(repo: Path, *args: str) -> str | None:
+    """``git -C repo args`` stdout (stripped), None when git fails or is missing."""
+    try:
+        proc = subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=False)
+    except OSError:
+        return None
+    return proc.stdout.strip() if proc.returncode == 0 else None
+
+
+def code_version(repo: str | Path, commit: str = "HEAD") -> dict[str, Any] | None:
+    """The code of ``repo`` at ``commit`` (see the module docstring); None when ``repo`` is not a
+    git checkout or ``commit`` is not one of its commits. ``dirty`` is measured for ``HEAD`` only."""
+    repo = Path(repo)
+    sha = _git(repo, "rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}")
+    if not sha:
+        return None
+    trees = [_git(repo, "rev-parse", f"{sha}:{p}") or "-" for p in CODE_PATHS]
+    listing = "\n".join(f"{p} {t}" for p, t in zip(CODE_PATHS, trees))
+    seconds = _git(repo, "show", "-s", "--format=%ct", sha)
+    when = _dt.datetime.fromtimestamp(int(seconds), _dt.timezone.utc).isoformat() if seconds else None
+    dirty = None
+    if commit == "HEAD":
+        status = _git(repo, "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS)
+        dirty = None if status is None else bool(status)
+    return {
+        "commit": sha,
+        "commit_time": when,
+        "code": hashlib.sha1(listing.encode()).hexdigest()[:12],
+        "dirty": dirty,
+    }
+
+
+def resumed_on(previous: Mapping[str, Any] | None, current: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``current`` for a cell resumed from a piece that ran on ``previous``: other code there adds
+    its commit to ``earlier``, and a dirty piece makes the cell dirty."""
+    if not previous or current is None:
+        return current
+    out = dict(current)
+    earlier = list(previous.get("earlier") or ())
+    if previous.get("code") != current.get("code"):
+        earlier.append(previous.get("commit"))
+    if earlier:
+        out["earlier"] = earlier
+    if previous.get("dirty"):
+        out["dirty"] = True
+    return out
+
+
+def newest(versions: Iterable[Mapping[str, Any] | None]) -> dict[str, Any] | None:
+    """The version with the latest ``commit_time`` (ties: the larger ``commit``); None if none has one."""
+    known = [dict(v) for v in versions if v and v.get("commit_time") and v.get("code")]
+    return max(known, key=lambda v: (v["commit_time"], v["commit"]), default=None)
+
+
+def is_older(version: Mapping[str, Any] | None, newest_version: Mapping[str, Any] | None) -> bool:
+    """Whether a cell that ran on ``version`` ran on older code than ``newest_version``: another
+    fingerprint, or pieces trained on other code. Unknown versions are not marked."""
+    if not version or not newest_version:
+        return False
+    return version.get("code") != newest_version.get("code") or bool(version.get("earlier"))
