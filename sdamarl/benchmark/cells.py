@@ -145,7 +145,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
     timeout = cfg.runner.get("timeout_s")
     before = _read(folder / "cell.json") if resume else {}
     previous = before.get("wall_s", 0.0)
-    code = resumed_on(before.get("code"), code_version(REPO))  # what this piece runs on
+    version = resumed_on(before.get("code"), code_version(REPO))  # what this piece runs on
     t0 = time.perf_counter()
     code = _run_logged(command, folder, timeout)
     wall = float(previous or 0.0) + time.perf_counter() - t0
@@ -158,7 +158,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
         "wall_s": wall,
         "resumed": resume,
         "command": command,
-        "code": code,
+        "code": version,
         "host": socket.gethostname(),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }
