@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import SCENARIOS
 from sdamarl.benchmark.cells import REPO, Cell, plan_cells, summarize_states
-from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral
+from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
@@ -158,23 +158,31 @@ def frozen_changes(old: DictConfig, new: DictConfig) -> list[str]:
     return changed
 
 
-def _check_same_cells(saved: Path, cfg: DictConfig, what: str, instead: str) -> None:
-    if saved.exists():
-        changed = frozen_changes(OmegaConf.load(saved), cfg)
-        if changed:
-            raise ValueError(
-                f"{what} holds cells with other {changed}: they would mix configs; {instead} "
-                "(or the saved values)"
-            )
+def _check_same_cells(old: DictConfig, cfg: DictConfig, what: str, instead: str) -> None:
+    changed = frozen_changes(old, cfg)
+    if changed:
+        raise ValueError(f"{what}; this run changes {changed}, so its cells would mix configs: {instead}")
 
 
 def benchmark_folder(cfg: DictConfig) -> Path:
+    """The benchmark folder (made, its ``benchmark.yaml`` written), once the cells ``cfg`` plans
+    are checked to be those of its existing cells and of the ledger's: a folder's and a ledger's
+    cells have one config (:func:`frozen_changes`), and the committed ledger (the default
+    ``ledger``) holds the preset as committed, so an exploration names its own ledger."""
     root = Path(cfg.out_dir) if cfg.out_dir else REPO / "runs" / f"benchmark-{cfg.preset}"
-    _check_same_cells(root / "benchmark.yaml", cfg, str(root), "use another out_dir=...")
+    if (root / "benchmark.yaml").exists():
+        old = OmegaConf.load(root / "benchmark.yaml")
+        _check_same_cells(old, cfg, f"{root} holds cells", "use another out_dir=... (or the saved values)")
     ledger = ledger_folder(cfg)
-    if ledger is not None:
-        where = f"the ledger {neutral(str(ledger))}"
-        _check_same_cells(ledger / "benchmark.yaml", cfg, where, "use ledger=null, another preset")
+    instead = "use ledger=null or a ledger of its own (ledger=runs/ledger-<name>)"
+    if ledger is not None and (ledger / "benchmark.yaml").exists():
+        saved = OmegaConf.load(ledger / "benchmark.yaml")
+        _check_same_cells(saved, cfg, f"the ledger {shown(ledger)} holds cells", instead)
+    elif ledger is not None and cfg.ledger == OmegaConf.load(HERE / "benchmark.yaml").ledger:
+        committed = configure([f"preset={cfg.preset}"])
+        _check_same_cells(
+            committed, cfg, f"the ledger {shown(ledger)} is preset={cfg.preset} as committed", instead
+        )
     root.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, root / "benchmark.yaml", resolve=True)
     return root
@@ -185,7 +193,7 @@ def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
     states = summarize_states(root, plan_cells(cfg), ledger)
     if ledger is None:
         states.pop("ledger")
-    where = neutral(str(root)) + (f" + ledger {neutral(str(ledger))}" if ledger is not None else "")
+    where = shown(root) + (f" + ledger {shown(ledger)}" if ledger is not None else "")
     print(f"{where}: " + ", ".join(f"{len(v)} {STATE_NAMES[k]}" for k, v in states.items()))
     eta, left = merged_data(root, ledger, cfg).remaining_seconds(cfg.runner.workers)
     if left and eta == eta:  # not NaN
@@ -194,7 +202,7 @@ def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
             "cell's budget x the median wall time per frame of the finished cells of its group and scenario)"
         )
     for name in states["failed"]:
-        print(f"  failed: {name} (see {neutral(str(root))}/cells/{name}.log)")
+        print(f"  failed: {name} (see {shown(root)}/cells/{name}.log)")
     if ledger is not None and states["done"]:
         print(f"  {len(states['done'])} finished cells are not in the ledger yet: action=publish")
     return states
@@ -205,7 +213,7 @@ def run(root: Path, cfg: DictConfig) -> list[dict]:
     planned = plan_cells(cfg)
     cells = [c for c in planned if ledger is None or not in_ledger(ledger, c)]
     if len(cells) < len(planned):
-        print(f"{len(planned) - len(cells)} cells are done in the ledger {neutral(str(ledger))}: skipped")
+        print(f"{len(planned) - len(cells)} cells are done in the ledger {shown(ledger)}: skipped")
     if cfg.runner.threads:
         torch.set_num_threads(cfg.runner.threads)
     scenarios = list(dict.fromkeys(c.scenario for c in cells))
@@ -243,7 +251,7 @@ def publish(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
             "bad value for 'ledger': null; action=publish needs a ledger folder (ledger=results)"
         )
     out = publish_ledger(root, ledger, cfg, plan_cells(cfg), commit=cfg.commit)
-    print(f"ledger {neutral(str(ledger))}: " + ", ".join(f"{len(v)} {k}" for k, v in out.items()))
+    print(f"ledger {shown(ledger)}: " + ", ".join(f"{len(v)} {k}" for k, v in out.items()))
     return out
 
 
@@ -281,7 +289,7 @@ def report(root: Path, cfg: DictConfig, argv: list[str], docs: Path = REPO / "do
     claims.write_results_md(data, out / "results.md", figures=local_figures, command=command)
     if cfg.publish:
         publish_docs(data, made, docs, command)
-    print(f"results: {neutral(str(out / 'results.md'))}")
+    print(f"results: {shown(out / 'results.md')}")
     return out / "results.md"
 
 

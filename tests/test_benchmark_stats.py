@@ -106,6 +106,15 @@ def test_bootstrap_ci_contains_point_narrows_and_is_seeded():
     assert bootstrap_ci([[1, 10], [2, 20], [3, 30]], "mean", reps=REPS)[0] == pytest.approx(11.0)
 
 
+def test_bootstraps_resample_seeds_within_each_scenario():
+    """Stratified: each replicate resamples a scenario's own seeds. Every seed scores 0 on one
+    scenario and 100 on the other, so every replicate's mean is 50 (pooling the seeds across
+    scenarios would draw 0s and 100s freely and widen the interval)."""
+    assert bootstrap_ci([[0, 100]] * 3, "mean", reps=REPS) == (50.0, 50.0, 50.0)
+    # X wins scenario 0 and loses scenario 1 in every resample: exactly 1/2, a zero-width interval
+    assert probability_of_improvement([[1, 0]] * 3, [[0, 1]] * 3, reps=REPS) == (0.5, 0.5, 0.5)
+
+
 def test_bootstrap_ci_single_run_and_bad_input():
     p, lo, hi = bootstrap_ci([0.4], reps=REPS)
     assert p == 0.4 and math.isnan(lo) and math.isnan(hi)
@@ -407,6 +416,20 @@ def test_study_table_rows(main_data):
         study_table(main_data, "nope")
     with pytest.raises(ValueError, match="unknown metric"):
         study_table(main_data, "main", metrics=("accuracy",))
+
+
+def test_probability_of_improvement_in_the_tables_reads_lower_as_better():
+    """Velocity difference: lower is better. SDA-MARL at 0.10 against a baseline at 0.50 on every
+    seed: P(SDA-MARL better) = 1 (0 if the direction were ignored), a zero-width interval."""
+    records = [
+        _cell(g, "2v1", seed, _scores(0.5, vdiff=v))
+        for g, v in (("sdamarl", 0.10), ("maddpg", 0.50))
+        for seed in range(3)
+    ]
+    data = _data(records, {"main": ["sdamarl", "maddpg"]}, {"sdamarl": {}, "maddpg": {}})
+    rows = study_table(data, "main", metrics=("velocity_difference_tracking_mean",), reps=REPS)
+    row = next(r for r in rows if r["group"] == "maddpg")
+    assert (row["poi"], row["poi_low"], row["poi_high"]) == (1.0, 1.0, 1.0)
 
 
 def test_to_markdown_layout(main_data):

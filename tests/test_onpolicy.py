@@ -101,6 +101,76 @@ def test_gae_matches_a_hand_computation_with_a_truncation_and_a_termination():
     assert flat.batch_size == torch.Size([8])
 
 
+def test_mappo_built_from_its_recipe_config_uses_that_gamma_and_lambda():
+    """MAPPO as the recipe builds it with ``algo.gamma=0.9 algo.lmbda=0.8``: its GAE equals a
+    hand recursion with those values over its own critic's V(s), V(s') (one truncation, one
+    termination), and differs from λ = 1 (the recipe's λ is used, not a default)."""
+    gamma, lmbda = 0.9, 0.8
+    algo, env = build_algorithm("mappo", f"algo.gamma={gamma}", f"algo.lmbda={lmbda}")
+    n, dim = env.n_agents, env.obs_dim
+    gen = torch.Generator().manual_seed(3)
+    obs, nobs = torch.randn(2, 4, n, dim, generator=gen), torch.randn(2, 4, n, dim, generator=gen)
+    r = torch.randn(2, 4, n, 1, generator=gen)
+    done = torch.tensor([[False, True, False, False], [False, False, True, False]]).unsqueeze(-1)
+    term = torch.tensor([[False, False, False, False], [False, False, True, False]]).unsqueeze(-1)
+    batch = TensorDict(
+        {
+            ("agents", "observation"): obs,
+            ("next", "agents", "observation"): nobs,
+            ("next", "agents", "reward"): r,
+            ("next", "done"): done,
+            ("next", "terminated"): term,
+        },
+        [2, 4],
+    )
+    with torch.no_grad():
+        v = algo.critic(TensorDict({("agents", "observation"): obs}, [2, 4]))[VALUE_KEY][..., 0]
+        nv = algo.critic(TensorDict({("agents", "observation"): nobs}, [2, 4]))[VALUE_KEY][..., 0]
+
+    def by_hand(lam: float) -> torch.Tensor:  # [2, 4, n]
+        delta = r[..., 0] + gamma * (~term).float() * nv - v
+        adv = torch.zeros_like(delta)
+        for t in reversed(range(4)):
+            after = adv[:, t + 1] if t < 3 else torch.zeros_like(adv[:, 0])
+            adv[:, t] = delta[:, t] + gamma * lam * (~done[:, t]).float() * after
+        return adv
+
+    flat = compute_advantages(algo.loss, batch)
+    adv = flat.get(ADVANTAGE_KEY).reshape(2, 4, n)
+    torch.testing.assert_close(adv, by_hand(lmbda))
+    assert not torch.allclose(adv, by_hand(1.0), atol=1e-3)
+    torch.testing.assert_close(flat.get(VALUE_TARGET_KEY).reshape(2, 4, n), by_hand(lmbda) + v)
+
+
+def test_ppo_objective_is_clipped_on_a_hand_made_ratio():
+    """MAPPO's surrogate on ratios set by hand (old log-probability = new − log r): each term is
+    min(r A, clip(r, 1 − ε, 1 + ε) A), so ratios beyond 1 ± ε stop helping where A > 0 and stop
+    hurting only inside the clip where A < 0."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from sdamarl.algorithms.onpolicy import LOG_PROB_KEY
+    from sdamarl.networks import ACTION_KEY
+
+    algo, env = build_algorithm("mappo", "algo.normalize_advantage=false", "algo.clip_epsilon=0.3")
+    td = env.reset()
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        algo.actor(td)
+        new_log_prob = algo.actor.get_dist(td).log_prob(td.get(ACTION_KEY))  # [worlds, agents]
+    assert new_log_prob.shape == td.get(LOG_PROB_KEY).shape
+    ratio = torch.tensor([[0.5, 0.9], [1.0, 1.1], [1.5, 2.0], [0.6, 1.4]])  # 4 worlds x 2 AUVs (2v1)
+    adv = torch.tensor([[1.0, -1.0], [1.0, -1.0], [1.0, -1.0], [-1.0, 1.0]])
+    td.set(LOG_PROB_KEY, new_log_prob - ratio.log())
+    td.set(ADVANTAGE_KEY, adv.unsqueeze(-1))
+    td.set(VALUE_TARGET_KEY, torch.zeros(*adv.shape, 1))
+    out = algo.loss(td)
+    clipped = ratio.clamp(0.7, 1.3)  # ε = 0.3, the recipe's config
+    expected = -torch.minimum(ratio * adv, clipped * adv).mean()
+    torch.testing.assert_close(out["loss_objective"], expected, rtol=1e-4, atol=1e-5)
+    unclipped = -(ratio * adv).mean()
+    assert not torch.isclose(expected, unclipped, atol=1e-3)  # the case tells clipping apart
+    assert out["clip_fraction"].item() == pytest.approx(5 / 8)  # 0.5, 1.5, 2.0, 0.6, 1.4 are outside
+
+
 def test_compute_advantages_needs_a_worlds_by_time_batch():
     algo, _ = build_algorithm("mappo")
     with pytest.raises(ValueError, match="worlds, time"):
@@ -194,6 +264,12 @@ def test_two_workers_collect_while_the_learner_updates(tmp_path):
     print(f"policy lag per batch (updates behind the learner): max {lag_max}, mean {lag_mean}")
     assert len(lag_max) == 20 and lag_max[0] == 0  # the first batch: no update yet
     assert max(lag_max) >= 1 and sum(lag_mean) > 0  # frames of older policies kept arriving
+    # ... yet new weights reach the workers: the lag stays bounded (a worker acts on at most the
+    # batches its neighbour delivered since its last push), and the learner has made one update
+    # per batch, so batch k's oldest policy is version k - lag: later batches carry newer ones
+    assert max(lag_max) <= 2 + 2
+    oldest = [k - lag for k, lag in enumerate(lag_max)]
+    assert min(oldest[-5:]) > max(oldest[:5]), oldest
 
 
 def test_a_run_with_workers_resumes_from_its_checkpoint(tmp_path):

@@ -428,12 +428,18 @@ def episode_record(
         "scenario": _scenario_of(rollout),
         "world": world,
         "tracks": found is not None,
-        "auv": np.round(_with_start(ro, ("agents", "info", "position"), n_t), 2).tolist(),
-        "targets": np.round(_with_start(ro, ("targets", "position"), n_t), 2).tolist(),
-        "distance": np.round(dist.detach().cpu().numpy(), 5).tolist(),
+        "auv": _rounded(_with_start(ro, ("agents", "info", "position"), n_t), 2),
+        "targets": _rounded(_with_start(ro, ("targets", "position"), n_t), 2),
+        "distance": _rounded(dist.detach().cpu().numpy(), 5),
         "assigned": [int(a) for a in assigned.tolist()],
-        "obstacles": [[np.round(c, 2).tolist(), round(float(r), 2)] for c, r in obstacles],
+        "obstacles": [[_rounded(c, 2), round(float(r), 2)] for c, r in obstacles],
     }
+
+
+def _rounded(values: np.ndarray, decimals: int) -> list:
+    """Nested lists of ``values`` rounded in double precision (short JSON numbers: 5.49, not the
+    float32 5.489999771118164)."""
+    return np.round(np.asarray(values, dtype=np.float64), decimals).tolist()
 
 
 def record_rollout(record: Mapping[str, Any]) -> TensorDictBase:

@@ -47,6 +47,7 @@ __all__ = [
     "merged_data",
     "neutral",
     "publish",
+    "shown",
 ]
 
 #: the files of a finished cell that the ledger keeps (those that exist)
@@ -98,6 +99,14 @@ def neutral(value: Any, folder: Path | None = None) -> Any:
         value = re.sub(re.escape(repo + os.sep), "", value)
         value = re.sub(re.escape(repo) + r"(?![\w.-])", ".", value)
     return _ABSOLUTE.sub("<path>", value)
+
+
+def shown(path: str | Path) -> str:
+    """``path`` for this machine's console: relative to the repository when inside it."""
+    try:
+        return str(Path(os.path.abspath(path)).relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -165,7 +174,7 @@ def publish(
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(ref, target)
     if out["published"]:
-        log(f"ledger {neutral(str(ledger))}: published {len(out['published'])} cells")
+        log(f"ledger {shown(ledger)}: published {len(out['published'])} cells")
     return out
 
 

@@ -1,0 +1,425 @@
+"""The benchmark's results ledger and per-scenario config: publishing cells (and nothing of the
+machine they ran on), a ledger cell skipped by the runner, status from a fresh ledger, the code a
+cell ran on and the older-code mark, per-scenario budgets and seeds in the cells' commands, the
+default groups of registered algorithms, and the report rebuilt byte for byte from the committed
+ledger fixture with no local runs.
+
+The fixture ``tests/fixtures/ledger/smoke/`` is one run of the smoke preset (14 tiny cells) and
+``tests/fixtures/ledger_report/`` the report made from it. After a change to the smoke preset, the
+report's layout or the cells' files, rebuild both (a few minutes):
+
+    rm -rf tests/fixtures/ledger && python recipes/benchmark.py preset=smoke ledger=tests/fixtures/ledger \\
+        out_dir=runs/fixture-smoke action=run
+    python recipes/benchmark.py preset=smoke ledger=tests/fixtures/ledger action=report \\
+        out_dir=runs/fixture-report && cp runs/fixture-report/results/{results.md,tables_main.md} \\
+        tests/fixtures/ledger_report/
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
+from sdamarl.benchmark.ledger import in_ledger, ledger_cell, load_ledger, neutral, publish
+from sdamarl.benchmark.provenance import code_version, is_older, newest, resumed_on
+from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
+from tests.recipe_runs import ROOT, load_recipe
+
+bench = load_recipe("benchmark")
+FIXTURE = ROOT / "tests" / "fixtures" / "ledger"
+EXPECTED = ROOT / "tests" / "fixtures" / "ledger_report"
+#: the report command of the committed fixture report (the ledger path relative to the repository)
+REPORT_ARGV = ["preset=smoke", "ledger=tests/fixtures/ledger", "action=report"]
+ONE_CELL = ["studies.main=[maddpg]", "studies.diffusion_steps=[]", "studies.ablation=[]"]
+
+
+# ------------------------------------------------------------------------------------- budgets
+
+
+def test_standard_is_the_default_preset_with_per_scenario_budgets():
+    cfg = bench.configure([])
+    assert cfg.preset == "standard" and list(cfg.scenarios) == ["2v1", "4v2", "6v2", "8v3"]
+    cells = plan_cells(cfg)
+    # main: 8 x 4 scenarios x 5 seeds; T sweep (3 more groups) and ablation (3 more) on 2v1 and 4v2
+    assert len(cells) == 8 * 4 * 5 + 3 * 2 * 5 + 3 * 2 * 5
+    assert {c.scenario for c in cells if c.group == "sdamarl_T50"} == {"2v1", "4v2"}
+    assert {c.scenario for c in cells if c.group == "sdamarl_no_bc"} == {"2v1", "4v2"}
+    expected = {  # frames, eval.interval (20 evaluations), checkpoint.interval (8 checkpoints)
+        "2v1": (1_024_000, 51_200, 128_000),
+        "4v2": (1_536_000, 76_800, 192_000),
+        "6v2": (2_048_000, 102_400, 256_000),
+        "8v3": (2_048_000, 102_400, 256_000),
+    }
+    for sc, (frames, ev, ck) in expected.items():
+        cell = next(c for c in cells if c.scenario == sc and c.group == "matd3")
+        command = cell_command(cell, Path("x"), cfg, resume=False)
+        for arg in (f"collector.total_frames={frames}", f"eval.interval={ev}", f"checkpoint.interval={ck}"):
+            assert arg in command, (sc, arg)
+
+
+def test_budgets_and_seeds_per_scenario_reach_the_cells():
+    argv = ["preset=quick", "budgets.4v2=3000", "seeds_per_scenario.4v2=[0,1]", "evaluations=3"]
+    cfg = bench.configure(argv)
+    cells = plan_cells(cfg)
+    assert sorted({c.seed for c in cells if c.scenario == "4v2"}) == [0, 1]
+    assert sorted({c.seed for c in cells if c.scenario == "2v1"}) == [0, 1, 2, 3, 4]
+    c4 = next(c for c in cells if c.scenario == "4v2")
+    c2 = next(c for c in cells if c.scenario == "2v1")
+    assert "collector.total_frames=3000" in cell_command(c4, Path("x"), cfg, False)
+    assert "eval.interval=1000" in cell_command(c4, Path("x"), cfg, False)
+    assert "collector.total_frames=160000" in cell_command(c2, Path("x"), cfg, False)  # total_frames
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["budgets.9v9=1000"], r"'budgets\.9v9': not a scenario"),
+        (["budgets.2v1=0"], r"'budgets\.2v1': 0"),
+        (["budgets.2v1=many"], r"'budgets\.2v1': 'many'"),
+        (["seeds_per_scenario.2v1=[]"], r"'seeds_per_scenario\.2v1'"),
+        (["seeds_per_scenario.2v1=[0,x]"], r"'seeds_per_scenario\.2v1'"),
+        (["groups.reference={label: r, algorithm: maddpg}", "studies.main=[reference]"], "'reference'"),
+    ],
+)
+def test_bad_per_scenario_config_names_the_key(argv, match):
+    with pytest.raises(ValueError, match=match):
+        bench.configure(["preset=quick", *argv])
+
+
+def test_time_left_is_each_cells_budget_at_the_measured_rate(tmp_path):
+    def cell(group, scenario, wall=None):
+        done = wall is not None
+        return CellRecord(
+            group, scenario, 0, tmp_path, "done" if done else "pending", {} if done else None, wall_s=wall
+        )
+
+    records = [cell("a", "2v1", 100.0), cell("a", "4v2"), cell("b", "4v2")]
+    data = BenchmarkData(tmp_path, {}, {}, ["2v1", "4v2"], [0], 1000, records, {}, budgets={"4v2": 3000})
+    # 0.1 s per frame measured on 2v1 (1 000 frames); a 4v2 cell has 3 000: 300 s each
+    assert data.remaining_seconds(workers=1) == (pytest.approx(600.0), 2)
+
+
+def test_out_is_the_deprecated_name_of_out_dir(capsys):
+    cfg = bench.configure(["preset=smoke", "out=runs/elsewhere"])
+    assert cfg.out_dir == "runs/elsewhere"
+    assert "out= is deprecated: use out_dir=runs/elsewhere" in capsys.readouterr().err
+
+
+def test_paper_literal_extends_paper():
+    paper, literal = bench.configure(["preset=paper"]), bench.configure(["preset=paper_literal"])
+    assert literal.preset == "paper_literal" and list(literal.overrides) == list(paper.overrides)
+    assert literal.total_frames == paper.total_frames == 1_600_000
+    assert list(literal.algorithm_overrides.matd3)[-2:] == [
+        "algo.update_interval=400",
+        "algo.updates_per_step=1",
+    ]
+
+
+# --------------------------------------------------------------------------- groups from registry
+
+
+def test_a_registered_algorithm_without_a_group_gets_the_default_one(monkeypatch):
+    from sdamarl.algorithms import ALGORITHMS, MADDPG
+
+    class Labelled(MADDPG):
+        name, label = "iddpg_test", "IDDPG"
+
+    class Plain(MADDPG):
+        name = "plain_test"
+
+    monkeypatch.setitem(ALGORITHMS, Labelled.name, Labelled)
+    monkeypatch.setitem(ALGORITHMS, Plain.name, Plain)
+    cfg = bench.configure(["preset=quick", "studies.main=[matd3,iddpg_test,plain_test]"])
+    assert OmegaConf.to_container(cfg.groups.iddpg_test) == {"label": "IDDPG", "algorithm": "iddpg_test"}
+    assert cfg.groups.plain_test.label == "plain_test"
+    cells = [c for c in plan_cells(cfg) if c.group == "iddpg_test"]
+    assert len(cells) == 2 * 5 and all(c.algorithm == "iddpg_test" and c.overrides == () for c in cells)
+    assert cfg.groups.matd3.label == "MATD3"  # a configured group keeps its own entry
+    with pytest.raises(ValueError, match="unknown group 'nothing_registered'"):
+        bench.configure(["preset=quick", "studies.main=[matd3,nothing_registered]"])
+
+
+# ----------------------------------------------------------------------------------- provenance
+
+
+def test_code_version_is_the_commit_and_the_trees_of_the_code():
+    head = code_version(REPO)
+    if head is None:
+        pytest.skip("not a git checkout")
+    again = code_version(REPO, head["commit"])
+    assert again["commit"] == head["commit"] and again["code"] == head["code"]
+    assert again["dirty"] is None and isinstance(head["dirty"], bool)  # measured for HEAD only
+    assert head["commit_time"].endswith("+00:00")
+    assert code_version(REPO, "not-a-commit") is None
+
+
+def test_newest_and_older_code():
+    a = {"commit": "a" * 40, "commit_time": "2026-01-01T00:00:00+00:00", "code": "c1"}
+    b = {"commit": "b" * 40, "commit_time": "2026-02-01T00:00:00+00:00", "code": "c2"}
+    b_docs = {**b, "commit": "c" * 40, "commit_time": "2026-03-01T00:00:00+00:00"}  # same code, later
+    assert newest([a, b, None]) == b and newest([b, a]) == b  # by commit time, not order
+    assert newest([{**a, "commit_time": b["commit_time"]}, b])["commit"] == "b" * 40  # ties: larger sha
+    assert is_older(a, newest([a, b])) and not is_older(b, newest([a, b]))
+    assert not is_older(b, newest([a, b, b_docs]))  # a commit that changed no code marks nothing
+    assert not is_older(None, b) and not is_older(a, None)  # unknown: not marked
+    resumed = resumed_on(a, b)  # first piece on a's code, the rest on b's
+    assert resumed["earlier"] == ["a" * 40] and is_older(resumed, b)
+    assert "earlier" not in resumed_on(b, dict(b))  # resumed on the same code
+
+
+def test_neutral_removes_machine_paths(tmp_path):
+    folder = tmp_path / "cells" / "maddpg" / "2v1" / "seed0"
+    args = [f"out_dir={folder}", f"{REPO}/recipes/maddpg.py", "/elsewhere/data.pt", "algo.lr=0.001", "a/b"]
+    assert neutral(args, folder) == ["out_dir=<cell>", "recipes/maddpg.py", "<path>", "algo.lr=0.001", "a/b"]
+    assert neutral({"k": [f"resume={folder}/x"]}, folder) == {"k": ["resume=<cell>/x"]}
+
+
+# ---------------------------------------------------------------------------------- the ledger
+
+
+def _fake_cell(root: Path, group: str = "maddpg", seed: int = 0, code: dict | None = None) -> Path:
+    """A finished cell's run folder as the runner leaves it (checkpoint, logs and machine paths)."""
+    folder = cell_folder(root, group, "2v1", seed)
+    (folder / "logs").mkdir(parents=True)
+    (folder / "logs" / "events.csv").write_text("x")
+    (folder / "checkpoint.pt").write_bytes(b"weights")
+    curve = [
+        {"frames": 200, "wall_s": 1.0, "tracking_accuracy": 0.1},
+        {"frames": 400, "wall_s": 2.0, "tracking_accuracy": 0.2},
+    ]
+    (folder / "curve.json").write_text(json.dumps(curve))
+    (folder / "metrics.json").write_text(
+        json.dumps({**curve[-1], "mean_last_3": {"tracking_accuracy": 0.15}})
+    )
+    (folder / "robustness.json").write_text(json.dumps({"current_x0.0": {"tracking_accuracy": 0.3}}))
+    run_cfg = {
+        "seed": seed,
+        "out_dir": str(folder),
+        "resume": str(folder),
+        "algo": {"loss": f"{REPO}/x.py:f"},
+    }
+    OmegaConf.save(OmegaConf.create(run_cfg), folder / "config.yaml")
+    info = {
+        "status": "done", "returncode": 0, "wall_s": 12.5, "resumed": False, "host": "machine-7",
+        "command": ["/opt/py/bin/python3", f"{REPO}/recipes/{group}.py", f"out_dir={folder}", "seed=0"],
+        "finished": "2026-12-01T10:00:00", **({"code": code} if code else {}),
+    }  # fmt: skip
+    (folder / "cell.json").write_text(json.dumps(info))
+    (root / "reference" / "2v1").mkdir(parents=True, exist_ok=True)
+    (root / "reference" / "2v1" / "metrics.json").write_text(
+        json.dumps({"expert": {"tracking_accuracy": 0.7}})
+    )
+    return folder
+
+
+def _one_cell_cfg(tmp_path: Path, *extra: str):
+    argv = [
+        "preset=smoke",
+        f"out_dir={tmp_path / 'bench'}",
+        f"ledger={tmp_path / 'ledger'}",
+        *ONE_CELL,
+        *extra,
+    ]
+    return bench.configure(argv)
+
+
+def test_publish_round_trip_keeps_the_small_files_and_no_machine_paths(tmp_path):
+    cfg = _one_cell_cfg(tmp_path)
+    root, ledger = tmp_path / "bench", tmp_path / "ledger" / "smoke"
+    code = code_version(REPO) or {"commit": "f" * 40, "commit_time": "2026-12-01T00:00:00+00:00", "code": "x"}
+    _fake_cell(root, code=code)
+    cells = plan_cells(cfg)
+    assert publish(root, ledger, cfg, cells) == {
+        "published": ["maddpg/2v1/seed0"],
+        "in ledger": [],
+        "not done": [],
+    }
+    target = ledger_cell(ledger, "maddpg", "2v1", 0)
+    kept = sorted(p.name for p in target.iterdir())
+    assert kept == [
+        "cell.json",
+        "config.yaml",
+        "curve.json",
+        "metrics.json",
+        "robustness.json",
+    ]  # no checkpoint, logs
+    assert (ledger / "reference" / "2v1" / "metrics.json").exists() and (ledger / "benchmark.yaml").exists()
+    for path in ledger.rglob("*"):
+        if path.is_file():
+            text = path.read_text()
+            assert str(tmp_path) not in text and str(REPO) not in text and "machine-7" not in text, path
+    info = json.loads((target / "cell.json").read_text())
+    assert info["command"] == ["python", "recipes/maddpg.py", "out_dir=<cell>", "seed=0"]
+    assert info["code"] == code and info["frames"] == 400 and info["wall_s"] == 12.5
+    run_cfg = OmegaConf.load(target / "config.yaml")
+    assert run_cfg.out_dir is None and run_cfg.resume is None and run_cfg.algo.loss == "x.py:f"
+    saved = OmegaConf.load(ledger / "benchmark.yaml")
+    assert "out_dir" not in saved and "runner" not in saved and saved.total_frames == 400
+    # read back: the record is the run folder's
+    (rec,) = load_ledger(ledger, cfg).records
+    assert (
+        rec.done
+        and rec.curve[-1]["frames"] == 400
+        and rec.robustness["current_x0.0"]["tracking_accuracy"] == 0.3
+    )
+    assert rec.score("tracking_accuracy") == 0.15 and rec.wall_s == 12.5 and rec.code == code
+    assert publish(root, ledger, cfg, cells)["in ledger"] == ["maddpg/2v1/seed0"]  # published once
+
+
+def test_publish_of_cells_without_a_commit_needs_one(tmp_path):
+    cfg = _one_cell_cfg(tmp_path)
+    root, ledger = tmp_path / "bench", tmp_path / "ledger" / "smoke"
+    _fake_cell(root)  # a cell.json of before cells recorded their code
+    cells = plan_cells(cfg)
+    with pytest.raises(ValueError, match=r"record no commit.*commit=<sha>"):
+        publish(root, ledger, cfg, cells)
+    assert not in_ledger(ledger, cells[0])
+    with pytest.raises(ValueError, match="'commit': 'no-such-commit' is not a commit"):
+        publish(root, ledger, cfg, cells, commit="no-such-commit")
+    head = code_version(REPO)
+    if head is None:
+        pytest.skip("not a git checkout")
+    publish(root, ledger, cfg, cells, commit=head["commit"])
+    info = json.loads((ledger_cell(ledger, "maddpg", "2v1", 0) / "cell.json").read_text())
+    assert info["code"] == code_version(REPO, head["commit"])  # dirty: None (not measured)
+
+
+def test_a_ledger_with_other_budgets_refuses_the_run(tmp_path):
+    cfg = _one_cell_cfg(tmp_path)
+    bench.benchmark_folder(cfg)
+    (tmp_path / "ledger" / "smoke").mkdir(parents=True)
+    OmegaConf.save(
+        OmegaConf.create({**OmegaConf.to_container(cfg), "total_frames": 800}),
+        tmp_path / "ledger" / "smoke" / "benchmark.yaml",
+    )
+    with pytest.raises(ValueError, match=r"the ledger .* changes \['budgets\.2v1'\].*ledger=null"):
+        bench.benchmark_folder(_one_cell_cfg(tmp_path, f"out_dir={tmp_path / 'other'}"))
+
+
+def test_the_committed_ledger_holds_the_preset_as_committed(tmp_path):
+    """An exploration at other budgets may not fill results/<preset>/, even before its first cell."""
+    bench.benchmark_folder(bench.configure(["preset=quick", f"out_dir={tmp_path / 'a'}", "seeds=[0]"]))  # ok
+    argv = ["preset=quick", f"out_dir={tmp_path / 'b'}", "total_frames=480000"]
+    with pytest.raises(ValueError, match=r"results/quick .*changes \['budgets\.2v1', 'budgets\.4v2'\].*null"):
+        bench.benchmark_folder(bench.configure(argv))
+    bench.benchmark_folder(bench.configure([*argv, "ledger=null"]))  # no ledger: fine
+    own = [*argv, f"out_dir={tmp_path / 'c'}", f"ledger={tmp_path / 'own'}"]  # a ledger of its own: fine
+    bench.benchmark_folder(bench.configure(own))
+
+
+def test_a_cell_published_on_one_machine_is_skipped_on_another(tmp_path, capsys):
+    """One tiny cell: trained and published as it finishes; a fresh benchmark folder (another
+    machine, the ledger committed) trains nothing and its status counts the cell done."""
+    argv = ["preset=smoke", f"ledger={tmp_path / 'ledger'}", *ONE_CELL, "robustness=null"]
+    bench.main([*argv, f"out_dir={tmp_path / 'first'}", "action=run"])
+    assert in_ledger(tmp_path / "ledger" / "smoke", Cell("maddpg", "maddpg", "2v1", 0, ()))
+    assert "published 1 cells" in capsys.readouterr().out
+    bench.main([*argv, f"out_dir={tmp_path / 'second'}", "action=run", "seeds=[0,1]"])
+    out = capsys.readouterr().out
+    assert "1 cells are done in the ledger" in out and "maddpg/2v1/seed0" not in out
+    assert not cell_folder(tmp_path / "second", "maddpg", "2v1", 0).exists()  # not retrained
+    assert (
+        ledger_cell(tmp_path / "ledger" / "smoke", "maddpg", "2v1", 1) / "cell.json"
+    ).exists()  # seed 1 was
+    bench.main([*argv, f"out_dir={tmp_path / 'third'}", "action=status", "seeds=[0,1,2]"])
+    assert "2 in the ledger, 0 done here, 0 resumable, 0 failed, 1 pending" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------- the committed fixture
+
+
+def test_status_on_a_fresh_clone_plans_only_what_the_ledger_lacks(tmp_path, capsys):
+    argv = ["preset=smoke", f"ledger={FIXTURE}", f"out_dir={tmp_path}", "seeds=[0,1]", "action=status"]
+    bench.main(argv)
+    out = capsys.readouterr().out
+    assert "14 in the ledger, 0 done here, 0 resumable, 0 failed, 14 pending" in out
+    assert "h left for 14 cells" in out  # from the ledger cells' wall times
+    states = bench.status(tmp_path, bench.configure(argv))
+    assert all(name.endswith("seed1") for name in states["new"])
+
+
+def test_the_fixture_ledger_holds_kilobytes_and_no_machine_paths():
+    cells = [p for p in (FIXTURE / "smoke").glob("*/2v1/seed0") if p.is_dir()]
+    assert len(cells) == 14
+    for path in FIXTURE.rglob("*"):
+        if path.is_file():
+            assert path.suffix in (".json", ".yaml") and path.stat().st_size < 64_000, path
+            text = path.read_text()
+            assert "/work/" not in text and "/tmp/" not in text and "/root/" not in text, path
+    info = json.loads((FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0" / "cell.json").read_text())
+    assert len(info["code"]["commit"]) == 40 and info["code"]["dirty"] is False
+    assert (FIXTURE / "smoke" / "sdamarl" / "2v1" / "seed0" / "phases.json").exists()  # Fig. 7's episode
+
+
+def _report(out_dir: Path, ledger: Path | None = None, docs: Path | None = None) -> Path:
+    argv = [*REPORT_ARGV, f"out_dir={out_dir}"]
+    if ledger is not None:
+        argv[1] = f"ledger={ledger}"
+    cfg = bench.configure(argv)
+    root = bench.benchmark_folder(cfg)
+    bench.report(root, cfg, argv, docs=docs or out_dir / "docs")
+    return root / "results"
+
+
+def test_the_report_is_rebuilt_byte_for_byte_from_the_ledger_alone(tmp_path):
+    """No run folder at all: every table, figure and results.md from the committed ledger, twice
+    (identical bytes), and results.md and the main tables as committed."""
+    first, second = _report(tmp_path / "a"), _report(tmp_path / "b")
+    assert not (tmp_path / "a" / "cells").exists()  # nothing trained, nothing read from a run folder
+    names = sorted(str(p.relative_to(first)) for p in first.rglob("*") if p.is_file())
+    assert {"results.md", "tables_main.md", "marl_eval.json", "figures/phases_2v1.png"} <= set(names)
+    assert {"figures/convergence.png", "figures/diffusion_steps.png", "figures/ablation.png"} <= set(names)
+    for name in names:
+        assert (first / name).read_bytes() == (second / name).read_bytes(), name
+    assert b"Matplotlib" not in (first / "figures" / "convergence.png").read_bytes()  # no version stamp
+    text = (first / "results.md").read_text()
+    assert "14 finished, 0 pending, 0 failed" in text
+    assert (
+        "Generated by `python recipes/benchmark.py preset=smoke ledger=tests/fixtures/ledger action=report`"
+        in text
+    )
+    assert "from the benchmark folder `tests/fixtures/ledger/smoke`" in text
+    for name in ("results.md", "tables_main.md"):
+        assert (first / name).read_text() == (EXPECTED / name).read_text(), (
+            f"{name}: see the module docstring"
+        )
+
+
+def test_a_cell_on_older_code_is_marked_in_the_report(tmp_path):
+    ledger = tmp_path / "ledger"
+    shutil.copytree(FIXTURE, ledger)
+    path = ledger / "smoke" / "matd3" / "2v1" / "seed0" / "cell.json"
+    info = json.loads(path.read_text())
+    info["code"] = {
+        **info["code"],
+        "commit": "0" * 40,
+        "commit_time": "2020-01-01T00:00:00+00:00",
+        "code": "0ld",
+    }
+    path.write_text(json.dumps(info))
+    cfg = bench.configure([*REPORT_ARGV, f"ledger={ledger}"])
+    data = load_ledger(ledger / "smoke", cfg)
+    assert [f"{r.group}/{r.seed}" for r in data.records if data.older(r)] == ["matd3/0"]
+    results = _report(tmp_path / "out", ledger=ledger)
+    text = (results / "results.md").read_text()
+    assert "1 of 14 finished cells ran on older code" in text and "matd3/2v1/seed0 (`0000000000`)" in text
+    matd3_row = next(line for line in text.splitlines() if line.startswith("| MATD3 |") and "†" in line)
+    assert matd3_row.count("†") == 1
+    assert (
+        "Seeds run on older code than the newest of the benchmark's cells: MATD3 2v1 (1)"
+        in (results / "tables_main.md").read_text()
+    )
+
+
+def test_publish_true_writes_the_docs_from_the_ledger(tmp_path):
+    docs = tmp_path / "docs"
+    cfg = bench.configure([*REPORT_ARGV, f"out_dir={tmp_path / 'x'}", "publish=true"])
+    bench.report(bench.benchmark_folder(cfg), cfg, REPORT_ARGV, docs=docs)
+    assert (docs / "results.md").exists() and (docs / "figures" / "benchmark" / "phases_2v1.png").exists()
+    assert math.isfinite((docs / "results.md").stat().st_size)
