@@ -29,8 +29,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sdamarl.algorithms import ALGORITHMS
-from sdamarl.loop import configure
-from sdamarl.trainer import make_env, seed_everything
+from sdamarl.loop import Run, configure
 
 HERE = Path(__file__).resolve().parent
 
@@ -46,46 +45,27 @@ def _median_time(fn, repeats: int) -> float:
 
 
 class Round:
-    """A recipe's pieces and its round (before_batch, collect, process_batch, due updates,
-    weights to the collector, after_batch), as :func:`sdamarl.loop.train` runs it, without
-    evaluation, logging or checkpoints."""
+    """A recipe's pieces and its round, as :func:`sdamarl.loop.train` runs them
+    (:class:`sdamarl.loop.Run`), without evaluation, logging or checkpoints."""
 
     def __init__(self, name: str, overrides: list[str]) -> None:
-        cfg = configure(HERE / f"{name}.yaml", overrides)
-        seed_everything(cfg.seed)
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
-        self.c = c = cfg.collector
-        env = make_env(cfg.env, c.num_envs, cfg.seed, cfg.device)
-        self.algo = ALGORITHMS[name](cfg, env)
-        self.collector = self.algo.make_collector(env)
-        self.rb = self.algo.make_buffer()
-        self.learner = self.algo.make_learner(self.rb)
-        self.sources = self.algo.sources(self.rb)
-        self.counters = {"frames": 0, "batches": 0, "behaviour_frames": 0, "extra_frames": 0}
+        cfg = configure(name, overrides)
+        self.run = Run(cfg, evaluation=False)
+        self.c, self.algo, self.rb = cfg.collector, self.run.algo, self.run.rb
+        self.learner, self.collector = self.run.learner, self.run.collector
 
     def update(self) -> None:
-        self.learner.update(self.sources)
+        self.learner.update(self.run.sources)
 
     def __call__(self) -> tuple[int, float, int]:
         """One round: ``(frames, seconds spent in updates, updates)``."""
-        algo, rb, counters = self.algo, self.rb, self.counters
-        extra, _ = algo.before_batch(counters, rb)
-        counters["extra_frames"] += extra
-        batch = self.collector.next()
-        counters["behaviour_frames"] += self.c.frames_per_batch
-        counters["batches"] += 1
-        counters["frames"] = counters["behaviour_frames"] + counters["extra_frames"]
-        algo.process_batch(batch, rb)
-        n, spent = algo.updates_due(counters, rb), 0.0
-        for _ in range(n):
-            t = time.perf_counter()
-            self.update()
-            spent += time.perf_counter() - t
-        if n:
-            self.collector.update_policy_weights_()
-        algo.after_batch(counters)
-        return extra + self.c.frames_per_batch, spent, n
+        frames, spent, updates = self.run.counters["frames"], self.run.update_s, self.learner.updates
+        self.run.round()
+        return (
+            self.run.counters["frames"] - frames,
+            self.run.update_s - spent,
+            self.learner.updates - updates,
+        )
 
 
 def bench_variant(name: str, overrides: list[str], frames: int, repeats: int) -> dict[str, float]:

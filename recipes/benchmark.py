@@ -33,8 +33,7 @@ from sdamarl.benchmark.cells import REPO, plan_cells, summarize_states
 from sdamarl.benchmark.records import group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
 from sdamarl.benchmark.runners import RUNNERS, run_cells
-from sdamarl.config import load_config
-from sdamarl.trainer import check_choices
+from sdamarl.config import check_choices, load_config
 
 HERE = Path(__file__).resolve().parent
 ACTIONS = ("all", "run", "report", "status")

@@ -15,8 +15,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from sdamarl.algorithms import register_loss
 from sdamarl.losses import BCRegularisedActorLoss
-from sdamarl.trainer import register_loss
 
 
 @register_loss("actor", "bc_min_q")

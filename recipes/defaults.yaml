@@ -1,5 +1,6 @@
 # Shared defaults of every recipe (recipes/<algorithm>.yaml holds only what differs, plus the
 # algorithm's own keys). Overrides: python recipes/<algorithm>.py key=value ...
+algorithm: null          # the algorithm of the recipe (its registry name), set from the recipe
 seed: 0
 device: cpu
 threads: null            # torch.set_num_threads; null keeps torch's default

@@ -23,20 +23,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl import loop
-from sdamarl.algorithms.dsbm import DSBM, DSBM_CHOICES
+from sdamarl.loop import recipe
 
-HERE = Path(__file__).resolve().parent
-CHOICES = {"algo.loss_function": ("l2", "l1", "smooth_l1"), **DSBM_CHOICES}
-
-
-def configure(argv: list[str]):
-    return loop.configure(HERE / "dsbm.yaml", argv, CHOICES)
-
-
-def main(argv: list[str]) -> dict:
-    return loop.train(configure(argv), DSBM)
-
+configure, main = recipe("dsbm")  # recipes/defaults.yaml + recipes/dsbm.yaml + argv, checked; train
 
 if __name__ == "__main__":
     main(sys.argv[1:])

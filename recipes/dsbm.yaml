@@ -1,7 +1,6 @@
 # DSBM (Wang et al., arXiv 2404.13654) as we read its abstract (docs/dsbm.md): MADDPG with a
 # dynamic-switching attention actor, dynamic-switching resampling and early-phase reward reshaping.
 # What differs from recipes/defaults.yaml, and DSBM's own keys. python recipes/dsbm.py [key=value ...]
-algorithm: dsbm          # TorchRL DDPGLoss: one centralised critic per AUV, TD(0) target
 env:
   assignment: asma       # ASMA: fuzzy-rule AUV-to-target assignment under currents (envs/assignment.py)
 algo:

@@ -19,9 +19,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import PursuitExpert
-from sdamarl.evaluation import format_table
+from sdamarl.evaluation import evaluate, format_table
 from sdamarl.runs import load_run, parse_tool_args
-from sdamarl.trainer import evaluate
 
 DEFAULTS = {
     "run": None,

@@ -1,7 +1,6 @@
 # MA-A3C (Mnih et al. 2016, multi-agent, centralised critic): what differs from
 # recipes/defaults.yaml (the replay, explore and min_buffer/update_interval keys are unused).
 # python recipes/ma_a3c.py [key=value ...]     collector.workers=1 gives synchronous A2C
-algorithm: ma_a3c        # TorchRL A2CLoss on batches from asynchronous workers (MultiAsyncCollector)
 collector:
   workers: 2             # worker processes, each with its own num_envs worlds; 1 = synchronous A2C
   worker_threads: 1      # torch threads per worker process

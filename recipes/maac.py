@@ -20,21 +20,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl import loop
-from sdamarl.algorithms import MAAC
-from sdamarl.attention import QUERY_CHOICES
+from sdamarl.loop import recipe
 
-HERE = Path(__file__).resolve().parent
-CHOICES = {"algo.loss_function": ("l2", "l1", "smooth_l1"), "algo.attention_query": QUERY_CHOICES}
-
-
-def configure(argv: list[str]):
-    return loop.configure(HERE / "maac.yaml", argv, CHOICES)
-
-
-def main(argv: list[str]) -> dict:
-    return loop.train(configure(argv), MAAC)
-
+configure, main = recipe("maac")  # recipes/defaults.yaml + recipes/maac.yaml + argv, checked; train
 
 if __name__ == "__main__":
     main(sys.argv[1:])

@@ -1,7 +1,6 @@
 # MAAC (actor-attention-critic, Iqbal & Sha 2019) in continuous actions: MASAC whose centralised
 # critic attends over the other AUVs (docs/algorithms.md, "MAAC"). What differs from
 # recipes/defaults.yaml. python recipes/maac.py [key=value ...]
-algorithm: maac          # TorchRL SACLoss: TanhNormal actors, twin attention critics, learned temperature
 algo:
   loss: null             # the update step's loss: a register_loss("step", ...) name or module:factory
   alpha_init: 1.0        # initial temperature α

@@ -1,5 +1,4 @@
 # MADDPG (Lowe et al. 2017): what differs from recipes/defaults.yaml.
 # python recipes/maddpg.py [key=value ...]
-algorithm: maddpg        # TorchRL DDPGLoss: one centralised critic per AUV, TD(0) target
 algo:
   loss: null             # the update step's loss: a register_loss("step", ...) name or module:factory

@@ -1,7 +1,6 @@
 # MAPPO (Yu et al. 2022): what differs from recipes/defaults.yaml (the replay, explore and
 # min_buffer/update_interval keys of the defaults are unused: on-policy, no replay).
 # python recipes/mappo.py [key=value ...]     algo.centralised_critic=false gives IPPO
-algorithm: mappo         # TorchRL MAPPOLoss / IPPOLoss: clipped surrogate, GAE, TanhNormal actors
 collector:
   frames_per_batch: 4096 # 32 decisions of the 128 worlds per fresh batch
 algo:

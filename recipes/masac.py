@@ -20,20 +20,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl import loop
-from sdamarl.algorithms import MASAC
+from sdamarl.loop import recipe
 
-HERE = Path(__file__).resolve().parent
-CHOICES = {"algo.loss_function": ("l2", "l1", "smooth_l1")}
-
-
-def configure(argv: list[str]):
-    return loop.configure(HERE / "masac.yaml", argv, CHOICES)
-
-
-def main(argv: list[str]) -> dict:
-    return loop.train(configure(argv), MASAC)
-
+configure, main = recipe("masac")  # recipes/defaults.yaml + recipes/masac.yaml + argv, checked; train
 
 if __name__ == "__main__":
     main(sys.argv[1:])

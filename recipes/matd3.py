@@ -20,20 +20,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl import loop
-from sdamarl.algorithms import MATD3
+from sdamarl.loop import recipe
 
-HERE = Path(__file__).resolve().parent
-CHOICES = {"algo.loss_function": ("l2", "l1", "smooth_l1")}
-
-
-def configure(argv: list[str]):
-    return loop.configure(HERE / "matd3.yaml", argv, CHOICES)
-
-
-def main(argv: list[str]) -> dict:
-    return loop.train(configure(argv), MATD3)
-
+configure, main = recipe("matd3")  # recipes/defaults.yaml + recipes/matd3.yaml + argv, checked; train
 
 if __name__ == "__main__":
     main(sys.argv[1:])

@@ -1,6 +1,5 @@
 # MATD3 (Ackermann et al. 2019; TD3 of Fujimoto et al. 2018): what differs from recipes/defaults.yaml.
 # python recipes/matd3.py [key=value ...]
-algorithm: matd3         # TorchRL TD3Loss: twin critics, target smoothing, delayed actor
 algo:
   loss: null             # the update step's loss: a register_loss("step", ...) name or module:factory
   policy_delay: 2        # actor (and target actor) every k critic updates

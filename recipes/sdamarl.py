@@ -27,33 +27,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdamarl import loop
-from sdamarl.algorithms import SDAMARL
-from sdamarl.diffusion import SAMPLERS, SCHEDULES
-from sdamarl.trainer import BASES, HARVEST_MODES, check_loss_names
+from sdamarl.loop import recipe
 
-HERE = Path(__file__).resolve().parent
-CHOICES = {
-    "algo.base": BASES,
-    "algo.harvest": HARVEST_MODES,
-    "algo.schedule": SCHEDULES,
-    "algo.candidate_sampler": SAMPLERS,
-    "algo.bc_sampler": SAMPLERS,
-    "harvest.sampler": SAMPLERS,
-    "algo.loss_function": ("l2", "l1", "smooth_l1"),
-    "algo.q_head": ("first", "min", "mean"),
-}
-
-
-def configure(argv: list[str]):
-    cfg = loop.configure(HERE / "sdamarl.yaml", argv, CHOICES)
-    check_loss_names(cfg.algo)  # registered names (sdamarl.trainer.register_loss) or "module:factory"
-    return cfg
-
-
-def main(argv: list[str]) -> dict:
-    return loop.train(configure(argv), SDAMARL)
-
+configure, main = recipe("sdamarl")  # recipes/defaults.yaml + recipes/sdamarl.yaml + argv, checked; train
 
 if __name__ == "__main__":
     main(sys.argv[1:])

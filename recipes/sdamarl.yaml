@@ -1,6 +1,5 @@
 # SDA-MARL (Algorithm 3): what differs from recipes/defaults.yaml, and its own keys.
 # python recipes/sdamarl.py [preset=paper] [key=value ...]; docs/training.md has the learning curves.
-algorithm: sdamarl       # sdamarl.algorithms.ALGORITHMS name (what recipes/evaluate.py rebuilds)
 network:
   eps_hidden: 64
   eps_depth: 2

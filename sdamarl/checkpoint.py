@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import os
 import pickle
+import random
 from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import NonTensorStack, TensorDict, TensorDictBase, is_non_tensor
+from torchrl.checkpoint import GlobalRNGState
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -38,7 +40,10 @@ __all__ = [
     "decode_state",
     "encode_state",
     "load_checkpoint",
+    "rng_state",
     "save_checkpoint",
+    "seed_everything",
+    "set_rng_state",
     "tensordict_from_state",
     "tensordict_to_state",
 ]
@@ -238,3 +243,21 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device | None = 
             "Load it with torch.load(weights_only=False) only if you trust its source."
         ) from err
     return decode_state(raw, map_location if isinstance(map_location, (str, torch.device)) else None)
+
+
+# ------------------------------------------------------------------------------------ RNG state
+def seed_everything(seed: int) -> None:
+    """Seed python ``random``, NumPy's global RNG and torch's global RNG."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - TorchRL samplers draw from the global RNG
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict[str, Any]:
+    """Global RNG states: python, NumPy, torch CPU and every initialised CUDA device
+    (``torchrl.checkpoint.GlobalRNGState``)."""
+    return GlobalRNGState().state_dict()
+
+
+def set_rng_state(state: Mapping[str, Any]) -> None:
+    GlobalRNGState().load_state_dict(state)

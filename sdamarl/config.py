@@ -7,8 +7,9 @@ writes its resolved config into its own folder.
 from __future__ import annotations
 
 import datetime as _dt
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
@@ -130,3 +131,17 @@ def save_config(cfg: DictConfig, folder: Path) -> Path:
     path = Path(folder) / "config.yaml"
     OmegaConf.save(cfg, path, resolve=True)
     return path
+
+
+def check_choices(cfg: DictConfig, choices: Mapping[str, Sequence[Any]]) -> None:
+    """Raise ``ValueError`` naming the key and the allowed values for every enum-like option.
+
+    ``choices`` maps dotted keys to allowed values; a list-valued option (e.g. a list of logger
+    backends) is checked element by element.
+    """
+    for key, allowed in choices.items():
+        value = OmegaConf.select(cfg, key)
+        values = list(value) if isinstance(value, Sequence) and not isinstance(value, str) else [value]
+        for v in values:
+            if v not in allowed:
+                raise ValueError(f"bad value for {key!r}: {v!r}; allowed: {list(allowed)}")

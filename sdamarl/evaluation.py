@@ -19,10 +19,14 @@ tracking phase is that step and every later step of the episode.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from envs import AUVTrackingEnv
 
 TRACKING_THRESHOLD = 0.08
 
@@ -320,3 +324,53 @@ def format_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
                 cells.append(cell)
             lines.append("| " + " | ".join([scenario, policy, *cells]) + " |")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------ in a run
+@torch.no_grad()
+def evaluate(
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    env: AUVTrackingEnv,
+    seed: int,
+    max_steps: int | None = None,
+    threshold: float = TRACKING_THRESHOLD,
+) -> dict[str, float]:
+    """One full episode in every world of ``env`` (reseeded with ``seed``, so every call faces the
+    same worlds) with ``policy`` in deterministic mode; returns :func:`tracking_metrics`."""
+    env.set_seed(seed)
+    steps = max_steps or env.cfg.max_steps
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(steps, policy, break_when_any_done=False)
+    return tracking_metrics(rollout, threshold)
+
+
+#: the x-axes of a curve entry (not metrics): frames and training wall time at the evaluation
+CURVE_AXES = ("frames", "wall_s")
+
+
+def final_metrics(curve: Sequence[Mapping[str, float]], last_k: int = 3) -> dict[str, Any]:
+    """What ``metrics.json`` holds: the last evaluation's metrics (flat, the keys of
+    :func:`tracking_metrics`) and ``mean_last_<k>``, their mean over the last ``k`` evaluations
+    (one evaluation of 128 worlds swings by up to 20 points from the next)."""
+    if not curve:
+        raise ValueError("no evaluation in the curve: nothing to report")
+    tail = list(curve[-last_k:])
+    keys = [k for k in tail[-1] if k not in CURVE_AXES]
+    mean = {k: sum(float(e[k]) for e in tail) / len(tail) for k in keys}
+    return {
+        **{k: tail[-1][k] for k in keys},
+        f"mean_last_{last_k}": {**mean, "evaluations": len(tail), "from_frames": tail[0]["frames"]},
+    }
+
+
+def batch_stats(batch: TensorDictBase, threshold: float = TRACKING_THRESHOLD) -> dict[str, float]:
+    """Training-side numbers of one collected batch: mean finished-episode return, the share of
+    agent-steps within the tracking threshold and the mean reward per agent-step."""
+    ep = batch.get("episode_reward")
+    ep = ep[~torch.isnan(ep)]
+    norm_d = batch.get(("next", "agents", "info", "normalized_distance"))
+    return {
+        "train/episode_reward": ep.mean().item() if ep.numel() else math.nan,
+        "train/tracking_accuracy": (norm_d < threshold).float().mean().item(),
+        "train/reward": batch.get(("next", "agents", "reward")).mean().item(),
+    }

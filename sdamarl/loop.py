@@ -1,8 +1,14 @@
 """The one training loop of every recipe: configure, collect, store, update, evaluate, log,
 checkpoint, resume.
 
-    cfg = configure(HERE / "maddpg.yaml", argv)   # recipes/defaults.yaml + the recipe's yaml + argv
-    metrics = train(cfg, MADDPG)                   # writes the run folder, returns metrics.json
+    cfg = configure("maddpg", argv)   # recipes/defaults.yaml + recipes/maddpg.yaml + argv, checked
+    metrics = train(cfg)               # writes the run folder, returns metrics.json
+
+    configure, main = recipe("maddpg")  # what a recipe script is (recipes/maddpg.py)
+
+:class:`Run` holds what a run builds (worlds, algorithm, collector, buffer, learner) and one round
+of the loop (:meth:`Run.round`); :func:`train` adds evaluation, logging and checkpoints around the
+rounds, and ``recipes/bench_train.py`` times the same rounds.
 
 A run folder holds ``config.yaml`` (resolved), ``logs/``, ``checkpoint.pt``, ``curve.json`` (every
 evaluation) and ``metrics.json`` (the last evaluation and the mean of the last three). Resuming
@@ -14,36 +20,25 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from torchrl.checkpoint import StopOnSignal
 
 from envs.config import SCENARIOS
-from sdamarl.algorithms.base import Algorithm
-from sdamarl.config import load_config, run_dir, save_config
-from sdamarl.evaluation import format_table
+from sdamarl.algorithms import Algorithm, get_algorithm
+from sdamarl.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
+from sdamarl.collect import make_env
+from sdamarl.config import check_choices, load_config, run_dir, save_config
+from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
 from sdamarl.learner import mean_logs
-from sdamarl.loggers import progress_bar
-from sdamarl.trainer import (
-    LOGGER_BACKENDS,
-    batch_stats,
-    check_choices,
-    evaluate,
-    final_metrics,
-    load_checkpoint,
-    make_env,
-    make_logger,
-    rng_state,
-    save_checkpoint,
-    seed_everything,
-    set_rng_state,
-)
+from sdamarl.loggers import LOGGER_BACKENDS, make_logger, progress_bar
 
-__all__ = ["COMMON_CHOICES", "LAST_K", "RESUME_KEYS", "configure", "train"]
+__all__ = ["COMMON_CHOICES", "LAST_K", "RESUME_KEYS", "Run", "configure", "recipe", "train"]
 
 #: metrics.json also holds the mean of the last LAST_K evaluations (one swings by ±10 points)
 LAST_K = 3
@@ -60,14 +55,27 @@ RESUME_KEYS = (
 COMMON_CHOICES = {"env.scenario": tuple(SCENARIOS), "logger.backend": LOGGER_BACKENDS}
 
 
-def configure(
-    recipe_yaml: str | Path, argv: Sequence[str], choices: Mapping[str, Sequence[Any]] = ()
-) -> DictConfig:
-    """The resolved config of a recipe: ``defaults.yaml`` beside it, the recipe's yaml,
-    ``preset=``, the command line; or the saved config of a run to resume (only
-    :data:`RESUME_KEYS` may change then). Checks the enum-like keys of ``choices``."""
-    recipe_yaml = Path(recipe_yaml)
-    cfg = load_config(recipe_yaml, argv, defaults="defaults.yaml")  # the shared file, then the recipe's
+def algorithm_of(spec: str | Path | type[Algorithm]) -> type[Algorithm]:
+    """The algorithm class of ``spec``: a registered name, a class, or a recipe yaml named after one."""
+    if isinstance(spec, type):
+        return spec
+    name = Path(spec).stem if str(spec).endswith(".yaml") else str(spec)
+    return get_algorithm(name)
+
+
+def configure(spec: str | Path | type[Algorithm], argv: Sequence[str]) -> DictConfig:
+    """The resolved, checked config of an algorithm (its name, class, or ``recipes/<name>.yaml``):
+    ``recipes/defaults.yaml``, the algorithm's yaml, ``preset=``, the command line; or the saved
+    config of a run to resume (only :data:`RESUME_KEYS` may change then). Every enum-like key is
+    checked against the shared and the algorithm's own allowed values
+    (:meth:`~sdamarl.algorithms.Algorithm.check_config`)."""
+    cls = algorithm_of(spec)
+    cfg = load_config(cls.config_path(), argv, defaults="defaults.yaml")  # the shared file, then its own
+    if cfg.algorithm not in (None, cls.name):
+        raise ValueError(
+            f"bad value for 'algorithm': {cfg.algorithm!r}; the {cls.name} recipe runs {cls.name!r}"
+        )
+    cfg.algorithm = cls.name
     if cfg.resume:
         folder = Path(cfg.resume)
         if not (folder / "config.yaml").exists():
@@ -81,7 +89,14 @@ def configure(
             OmegaConf.update(saved, key, OmegaConf.select(cfg, key), merge=False)
         saved.out_dir = str(folder)
         cfg = saved
-    check_choices(cfg, {**COMMON_CHOICES, **dict(choices)})
+    check_config(cfg, cls)
+    return cfg
+
+
+def check_config(cfg: DictConfig, cls: type[Algorithm]) -> None:
+    """The shared checks (scenario, logger backends, batch sizes) and the algorithm's own."""
+    check_choices(cfg, COMMON_CHOICES)
+    cls.check_config(cfg)
     sections = ["collector"] + (["harvest"] if "harvest" in cfg else [])
     for section in sections:
         fpb, n = cfg[section].frames_per_batch, cfg[section].num_envs
@@ -90,70 +105,129 @@ def configure(
                 f"bad value for '{section}.frames_per_batch': {fpb} must be a multiple of "
                 f"{section}.num_envs={n}"
             )
-    return cfg
 
 
-def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> dict[str, Any]:
-    """Run ``algorithm`` under ``cfg``: the loop of Algorithm 3, shared by every recipe.
+def recipe(name: str) -> tuple[Callable[[Sequence[str]], DictConfig], Callable[[Sequence[str]], dict]]:
+    """A recipe script's two functions for the algorithm ``name``: ``configure(argv)`` and
+    ``main(argv)`` (configure, then :func:`train`; returns ``metrics.json``)."""
+    get_algorithm(name)  # an unknown name fails at import of the recipe
 
-    Each round: the algorithm's extra rollouts (``before_batch``: SDA-MARL's harvest), one
-    behaviour batch, storage (``process_batch``), the due updates, ``after_batch`` (exploration
-    annealing), then evaluation, logging and checkpoints on their intervals. The frame budget counts
-    every interaction frame (behaviour and extra rollouts). Returns ``metrics.json`` (``{}`` when
-    stopped early by ``stop_at``).
+    def configure_recipe(argv: Sequence[str]) -> DictConfig:
+        return configure(name, argv)
+
+    def main(argv: Sequence[str]) -> dict[str, Any]:
+        return train(configure(name, argv))
+
+    return configure_recipe, main
+
+
+class Run:
+    """What a run builds from its config, in a fixed order (seeds first, so a run is repeatable),
+    and one round of the loop.
+
+    Args:
+        cfg: a resolved config (:func:`configure`).
+        algorithm: the class (default: ``cfg.algorithm``'s).
+        evaluation: also build the evaluation worlds (``eval.episodes`` of them, ``eval.seed``).
     """
-    name = algorithm.name
+
+    def __init__(
+        self, cfg: DictConfig, algorithm: type[Algorithm] | None = None, evaluation: bool = True
+    ) -> None:
+        self.cfg = cfg
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        seed_everything(cfg.seed)
+        c = self.c = cfg.collector
+        self.env = make_env(cfg.env, c.num_envs, cfg.seed, cfg.device)
+        self.eval_env = (
+            make_env(cfg.env, cfg.eval.episodes, cfg.eval.seed, cfg.device) if evaluation else None
+        )
+        self.algo = (algorithm or get_algorithm(cfg.algorithm))(cfg, self.env)
+        self.collector = self.algo.make_collector(self.env)
+        self.rb = self.algo.make_buffer()
+        self.learner = self.algo.make_learner(self.rb)
+        self.sources = self.algo.sources(self.rb)
+        self.counters: dict[str, Any] = {
+            "frames": 0,
+            "behaviour_frames": 0,
+            "extra_frames": 0,
+            "batches": 0,
+            "next_eval": cfg.eval.interval,
+            "next_checkpoint": cfg.checkpoint.interval,
+            "wall_s": 0.0,  # training wall time (evaluations included), summed over resumed pieces
+        }
+        self.update_s = 0.0  # time spent in gradient updates (recipes/bench_train.py reads it)
+
+    def round(self) -> tuple[TensorDictBase, dict[str, float], list[dict]]:
+        """One round of Algorithm 3: the algorithm's extra rollouts (``before_batch``: SDA-MARL's
+        harvest, line 6), one behaviour batch (lines 7-9), storage (``store``, line 10), the due
+        updates (lines 12-23), the new weights to the collector, ``after_batch`` (exploration
+        annealing). The frame counter counts every interaction frame (behaviour and extra).
+        Returns the batch, the algorithm's scalars and the updates' logs."""
+        algo, rb, counters = self.algo, self.rb, self.counters
+        extra, stats = algo.before_batch(counters, rb)
+        counters["extra_frames"] += extra
+        batch = self.collector.next()
+        counters["behaviour_frames"] += self.c.frames_per_batch
+        counters["batches"] += 1
+        counters["frames"] = counters["behaviour_frames"] + counters["extra_frames"]
+        stats.update(algo.store(batch, rb, counters))
+        t = time.perf_counter()
+        logs = [self.learner.update(self.sources) for _ in range(algo.updates_due(counters, rb))]
+        self.update_s += time.perf_counter() - t
+        if logs:
+            self.collector.update_policy_weights_()  # worker processes act with the new weights
+        stats.update(algo.after_batch(counters))
+        return batch, stats, logs
+
+    def state_dict(self, curve: list[dict]) -> dict[str, Any]:
+        return {
+            "counters": self.counters,
+            "curve": curve,
+            "learner": self.learner.state_dict(),
+            "algorithm": self.algo.state_dict(),
+            "collector": self.collector.state_dict(),
+            "replay": None if self.rb is None else self.rb.state_dict(),
+            "rng": rng_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> list[dict]:
+        """Restore a checkpoint; returns its curve."""
+        self.learner.load_state_dict(state["learner"])
+        self.algo.load_state_dict(state["algorithm"])
+        self.collector.load_state_dict(state["collector"])
+        if self.rb is not None:
+            self.rb.load_state_dict(state["replay"])
+        set_rng_state(state["rng"])
+        self.counters = state["counters"]
+        self.counters.setdefault("wall_s", math.nan)  # a checkpoint from before wall time was counted
+        return state["curve"]
+
+
+def train(cfg: DictConfig, algorithm: type[Algorithm] | None = None, quiet: bool = False) -> dict[str, Any]:
+    """Run ``algorithm`` (default: ``cfg.algorithm``'s class) under ``cfg``: the loop of
+    Algorithm 3, shared by every recipe.
+
+    Rounds of :meth:`Run.round`, then evaluation, logging and checkpoints on their intervals. The
+    frame budget counts every interaction frame (behaviour and extra rollouts). Returns
+    ``metrics.json`` (``{}`` when stopped early by ``stop_at`` or a signal).
+    """
+    cls = algorithm or get_algorithm(cfg.algorithm)
+    name = cls.name
     out = Path(cfg.out_dir) if cfg.resume else run_dir(cfg.out_dir, name, cfg.env.scenario)
     save_config(cfg, out)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    seed_everything(cfg.seed)
-    c = cfg.collector
-
-    env = make_env(cfg.env, c.num_envs, cfg.seed, cfg.device)
-    eval_env = make_env(cfg.env, cfg.eval.episodes, cfg.eval.seed, cfg.device)
-    algo = algorithm(cfg, env)
-    collector = algo.make_collector(env)
-    rb = algo.make_buffer()
-    learner = algo.make_learner(rb)
-    sources = algo.sources(rb)
-
+    run = Run(cfg, cls)
+    algo, c = run.algo, cfg.collector
     logger = make_logger(cfg.logger.backend, out.name, out, cfg.logger.project)
-    counters = {
-        "frames": 0,
-        "behaviour_frames": 0,
-        "extra_frames": 0,
-        "batches": 0,
-        "next_eval": cfg.eval.interval,
-        "next_checkpoint": cfg.checkpoint.interval,
-        "wall_s": 0.0,  # training wall time (evaluations included), summed over resumed pieces
-    }
     curve: list[dict] = []
 
     def checkpoint() -> None:
-        save_checkpoint(
-            out / "checkpoint.pt",
-            {
-                "counters": counters,
-                "curve": curve,
-                "learner": learner.state_dict(),
-                "algorithm": algo.state_dict(),
-                "collector": collector.state_dict(),
-                "replay": None if rb is None else rb.state_dict(),
-                "rng": rng_state(),
-            },
-        )
+        save_checkpoint(out / "checkpoint.pt", run.state_dict(curve))
 
     if cfg.resume:
-        state = load_checkpoint(out)
-        learner.load_state_dict(state["learner"])
-        algo.load_state_dict(state["algorithm"])
-        collector.load_state_dict(state["collector"])
-        if rb is not None:
-            rb.load_state_dict(state["replay"])
-        set_rng_state(state["rng"])
-        counters, curve = state["counters"], state["curve"]
-        counters.setdefault("wall_s", math.nan)  # a checkpoint from before wall time was counted
+        curve = run.load_state_dict(load_checkpoint(out))
+    counters = run.counters
 
     stop = min(c.total_frames, cfg.stop_at or c.total_frames)
     bar = progress_bar(
@@ -164,37 +238,22 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
     try:
         with StopOnSignal() as signals:  # SIGINT/SIGTERM: finish the batch, checkpoint, stop (resumable)
             while counters["frames"] < stop and not signals.requested:
-                extra, stats = algo.before_batch(counters, rb)  # SDA-MARL: harvest (Alg. 3 line 6)
-                counters["extra_frames"] += extra
-                batch = collector.next()  # the behaviour policy acts (lines 7-9)
-                counters["behaviour_frames"] += c.frames_per_batch
-                counters["batches"] += 1
-                counters["frames"] = frames = counters["behaviour_frames"] + counters["extra_frames"]
-                stats.update(algo.process_batch(batch, rb))  # storage (line 10)
-                if rb is not None and "beta_end" in cfg.replay:  # importance-weight exponent, annealed
-                    r = cfg.replay
-                    rb.beta = r.beta + (r.beta_end - r.beta) * min(1.0, frames / c.total_frames)
-                logs = [learner.update(sources) for _ in range(algo.updates_due(counters, rb))]  # lines 12-23
-                if logs:
-                    collector.update_policy_weights_()  # worker processes act with the new weights
-                stats.update(algo.after_batch(counters))
+                batch, stats, logs = run.round()
+                frames = counters["frames"]
                 scalars = {
                     **batch_stats(batch, cfg.eval.threshold),
                     **stats,
                     **mean_logs(logs),  # mean over the round, read back once
                     "frames/behaviour": counters["behaviour_frames"],
                     f"frames/{algo.extra_frames_name}": counters["extra_frames"],
-                    "updates": learner.updates,
+                    "updates": run.learner.updates,
                     "frames_per_s": (frames - f0) / (time.perf_counter() - t0),
                 }
-                if rb is not None:
-                    sizes = rb.size_per_source()
-                    scalars.update({"buffer/source0": sizes[0], "buffer/source1": sizes[1]})
                 counters["wall_s"] = wall0 + time.perf_counter() - t0
                 if frames >= counters["next_eval"] or frames >= c.total_frames:
                     counters["next_eval"] += cfg.eval.interval
                     last_eval = evaluate(
-                        algo.eval_policy, eval_env, cfg.eval.seed, threshold=cfg.eval.threshold
+                        algo.eval_policy, run.eval_env, cfg.eval.seed, threshold=cfg.eval.threshold
                     )
                     curve.append({"frames": frames, "wall_s": counters["wall_s"], **last_eval})
                     scalars.update({f"eval/{k}": v for k, v in last_eval.items()})
@@ -212,7 +271,7 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
                 if not quiet:
                     print(f"{signals.signal_name} received: checkpointed at {counters['frames']} frames")
     finally:
-        collector.shutdown()  # worker processes (MA-A3C) stop with the run, whatever happens
+        run.collector.shutdown()  # worker processes (MA-A3C) stop with the run, whatever happens
         bar.close()
     if counters["frames"] < c.total_frames:  # stopped by stop_at or a signal: resumable, no final eval
         if not quiet:

@@ -24,7 +24,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from envs import AUVTrackingEnv
 from sdamarl.algorithms import get_algorithm
-from sdamarl.trainer import load_checkpoint, make_env
+from sdamarl.checkpoint import load_checkpoint
+from sdamarl.collect import make_env
 
 __all__ = ["LoadedRun", "load_run", "parse_tool_args", "with_overrides"]
 

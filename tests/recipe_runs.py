@@ -70,11 +70,11 @@ def load_recipe(name: str):
 def build_algorithm(name: str, *extra: str):
     """``(algorithm, env)`` of recipe ``name`` on the TINY config (+ ``extra`` overrides), 4 worlds."""
     from sdamarl.algorithms import ALGORITHMS
+    from sdamarl.collect import make_env
     from sdamarl.loop import configure
-    from sdamarl.trainer import make_env
 
     torch.manual_seed(0)
-    cfg = configure(ROOT / "recipes" / f"{name}.yaml", [*TINY, *extra])
+    cfg = configure(name, [*TINY, *extra])
     env = make_env(cfg.env, 4, seed=0)
     return ALGORITHMS[name](cfg, env), env
 
@@ -82,7 +82,8 @@ def build_algorithm(name: str, *extra: str):
 def assert_beats_random(name: str, metrics: dict) -> None:
     """A SHORT run's final evaluation tracks closer than, and earns more than, a random policy on
     16 worlds of the same episode length (figures printed)."""
-    from sdamarl.trainer import evaluate, make_env
+    from sdamarl.collect import make_env
+    from sdamarl.evaluation import evaluate
 
     env = make_env({"scenario": "2v1", "max_steps": 100}, 16, seed=1000003)
     rand = evaluate(None, env, 1000003)

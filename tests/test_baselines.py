@@ -15,8 +15,8 @@ from recipe_runs import SHORT, TINY, assert_beats_random, build_algorithm, load_
 from tensordict import TensorDict
 
 from sdamarl.algorithms import ALGORITHMS, MADDPG, MASAC, MATD3
+from sdamarl.checkpoint import load_checkpoint
 from sdamarl.evaluation import METRIC_KEYS
-from sdamarl.trainer import load_checkpoint
 
 BASELINES = ("maddpg", "matd3", "masac")
 
@@ -172,8 +172,8 @@ def test_a_baselines_step_loss_swaps_from_config():
     """``algo.loss=<registered name | module:factory>`` replaces a baseline's update-step loss."""
     from torchrl.objectives import DDPGLoss, ValueEstimators
 
+    from sdamarl.algorithms import register_loss
     from sdamarl.algorithms.maddpg import MULTIAGENT_KEYS
-    from sdamarl.trainer import register_loss
 
     @register_loss("step", "ddpg_huber")
     def ddpg_huber(algorithm, algo):

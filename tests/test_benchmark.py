@@ -225,7 +225,8 @@ def test_smoke_preset_end_to_end(tmp_path):
 def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
     from envs import PursuitExpert
     from sdamarl.benchmark.reference import reference_metrics
-    from sdamarl.trainer import evaluate, make_env
+    from sdamarl.collect import make_env
+    from sdamarl.evaluation import evaluate
 
     world = ["env.max_steps=30", "env.compile_physics=false", "eval.episodes=3", "algo.lr=0.5"]
     ref = reference_metrics("2v1", world)

@@ -1,5 +1,5 @@
-"""DSBM (sdamarl.algorithms.dsbm, sdamarl.switching_attention, recipes/dsbm.py): each part on its own
-against hand numbers, then the recipe's smoke run and exact resume."""
+"""DSBM (sdamarl.algorithms.dsbm, sdamarl.algorithms.switching_attention, recipes/dsbm.py): each part on
+its own against hand numbers, then the recipe's smoke run and exact resume."""
 
 from __future__ import annotations
 
@@ -15,17 +15,18 @@ from tensordict import TensorDict
 
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.dsbm import DSBM, DSBM_CHOICES, EarlyPhaseShaping, ResamplingSwitch, uniform_sample
-from sdamarl.evaluation import METRIC_KEYS
-from sdamarl.loop import configure
-from sdamarl.replay import SourceTaggedReplayBuffer
-from sdamarl.switching_attention import (
+from sdamarl.algorithms.switching_attention import (
     GATE_MODES,
     ObservationSlots,
     SwitchingAttentionActor,
     gated_mix,
     ramp,
 )
-from sdamarl.trainer import load_checkpoint, make_env
+from sdamarl.checkpoint import load_checkpoint
+from sdamarl.collect import make_env
+from sdamarl.evaluation import METRIC_KEYS
+from sdamarl.loop import configure
+from sdamarl.replay import SourceTaggedReplayBuffer
 
 dsbm_recipe = load_recipe("dsbm")
 ATTENTION = ("query", "slot", "w_q", "w_k", "w_v", "combine")

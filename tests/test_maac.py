@@ -1,5 +1,5 @@
-"""Tests for MAAC: the attention critic (sdamarl.attention), its SACLoss wiring (sdamarl.algorithms.maac)
-and the recipe (recipes/maac.py): smoke run and exact resume."""
+"""Tests for MAAC: the attention critic (sdamarl.algorithms.attention), its SACLoss wiring
+(sdamarl.algorithms.maac) and the recipe (recipes/maac.py): smoke run and exact resume."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from recipe_runs import TINY, flat, load_recipe, loss_params
 from tensordict import TensorDict
 
 from sdamarl.algorithms import ALGORITHMS, MAAC
-from sdamarl.attention import AttentionCritic, make_attention_critic
+from sdamarl.algorithms.attention import AttentionCritic, make_attention_critic
+from sdamarl.checkpoint import load_checkpoint
 from sdamarl.evaluation import METRIC_KEYS
 from sdamarl.networks import q_values
-from sdamarl.trainer import load_checkpoint
 
 maac_recipe = load_recipe("maac")
 

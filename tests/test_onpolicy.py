@@ -24,9 +24,10 @@ from sdamarl.algorithms.onpolicy import (
     compute_advantages,
     multiagent_keys,
 )
+from sdamarl.checkpoint import load_checkpoint
+from sdamarl.collect import make_env
 from sdamarl.evaluation import METRIC_KEYS
 from sdamarl.networks import VALUE_KEY, StateValueNet
-from sdamarl.trainer import load_checkpoint, make_env
 
 ON_POLICY = ("mappo", "ma_a3c")
 

@@ -16,13 +16,14 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from sdamarl.algorithms import SDAMARL
+from sdamarl.algorithms.sdamarl import make_harvest_policy, store_harvest, store_transitions
+from sdamarl.collect import make_env
 from sdamarl.config import load_config
 from sdamarl.diffusion import make_diffusion_policy
 from sdamarl.labels import QualityLabeller
 from sdamarl.losses import BCRegularisedActorLoss, TwinQLoss
 from sdamarl.networks import make_critic, make_ddpg_actor, q_values
 from sdamarl.replay import SourceTaggedReplayBuffer
-from sdamarl.trainer import make_env, make_harvest_policy, store_harvest, store_transitions
 
 ROOT = Path(__file__).resolve().parents[1]
 N, OD = 2, 27  # the 2v1 world without obstacles

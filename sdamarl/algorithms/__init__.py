@@ -1,9 +1,16 @@
 """One module per algorithm, each a few hooks over the shared learner and loop.
 
-``ALGORITHMS`` maps registry names to classes; ``register_algorithm`` adds one (user code too).
+An algorithm registers itself (``@register_algorithm``, :mod:`sdamarl.algorithms.registry`) under its
+``name``; ``ALGORITHMS`` maps names to classes in registration order. Importing this package imports
+every module in it, so a new algorithm is one new module (plus its yaml, recipe and tests:
+``docs/algorithms.md``, "Adding an algorithm"); ``register_algorithm`` and ``register_loss`` serve
+user code too.
 """
 
 from __future__ import annotations
+
+import importlib
+import pkgutil
 
 from sdamarl.algorithms.base import Algorithm, OffPolicyAlgorithm
 from sdamarl.algorithms.dsbm import DSBM
@@ -13,27 +20,17 @@ from sdamarl.algorithms.maddpg import MADDPG, MATD3
 from sdamarl.algorithms.mappo import MAPPO
 from sdamarl.algorithms.masac import MASAC
 from sdamarl.algorithms.onpolicy import OnPolicyAlgorithm
+from sdamarl.algorithms.registry import (
+    ALGORITHMS,
+    get_algorithm,
+    register_algorithm,
+    register_loss,
+    resolve_loss,
+)
 from sdamarl.algorithms.sdamarl import SDAMARL
 
-ALGORITHMS: dict[str, type[Algorithm]] = {}
-
-
-def register_algorithm(cls: type[Algorithm]) -> type[Algorithm]:
-    """Register ``cls`` under ``cls.name`` (usable as a class decorator)."""
-    if not cls.name:
-        raise ValueError(f"{cls.__name__} has no name")
-    ALGORITHMS[cls.name] = cls
-    return cls
-
-
-def get_algorithm(name: str) -> type[Algorithm]:
-    if name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {name!r}; allowed: {sorted(ALGORITHMS)}")
-    return ALGORITHMS[name]
-
-
-for _cls in (SDAMARL, MADDPG, MATD3, MASAC, MAAC, MAPPO, MAA3C, DSBM):
-    register_algorithm(_cls)
+for _module in pkgutil.iter_modules(__path__):  # every algorithm module registers itself on import
+    importlib.import_module(f"{__name__}.{_module.name}")
 
 __all__ = [
     "ALGORITHMS",
@@ -50,4 +47,6 @@ __all__ = [
     "OnPolicyAlgorithm",
     "get_algorithm",
     "register_algorithm",
+    "register_loss",
+    "resolve_loss",
 ]

@@ -17,7 +17,9 @@ The loop (:mod:`sdamarl.loop`) owns collection, storage, evaluation, logging and
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 from omegaconf import DictConfig
@@ -25,28 +27,32 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
 from envs import AUVTrackingEnv
+from sdamarl.algorithms.registry import resolve_loss
+from sdamarl.collect import TRANSITION_KEYS, ResumableCollector, expand_done, make_exploration_policy
+from sdamarl.config import check_choices
 from sdamarl.learner import Learner, Objective, UpdateStep, params
 from sdamarl.networks import make_critic, make_ddpg_actor
 from sdamarl.replay import SourceTaggedReplayBuffer
-from sdamarl.trainer import (
-    TRANSITION_KEYS,
-    ResumableCollector,
-    UpdateSchedule,
-    expand_done,
-    make_exploration_policy,
-    make_replay_buffer,
-    resolve_loss,
-)
 
 __all__ = [
+    "COMMON_CHOICES",
     "CRITIC_KEYS",
+    "RECIPES",
     "Algorithm",
     "OffPolicyAlgorithm",
+    "UpdateSchedule",
     "build_actor",
     "build_critic",
     "critic_params",
+    "make_replay_buffer",
     "objective_keys",
 ]
+
+#: where an algorithm's recipe (``<name>.py``) and config (``<name>.yaml``) live
+RECIPES = Path(__file__).resolve().parents[2] / "recipes"
+#: allowed values of the keys every recipe shares (``recipes/defaults.yaml``); scenario and logger
+#: backends are added by :mod:`sdamarl.loop`, which owns them
+COMMON_CHOICES: dict[str, Sequence[Any]] = {"algo.loss_function": ("l2", "l1", "smooth_l1")}
 
 
 def build_actor(cfg: DictConfig, env: AUVTrackingEnv) -> TensorDictModule:
@@ -103,10 +109,20 @@ def critic_params(loss) -> list:
 
 
 class Algorithm:
-    """Base class: subclasses set ``collection_policy``, ``eval_policy`` and ``steps``."""
+    """Base class: subclasses set ``collection_policy``, ``eval_policy`` and ``steps``.
 
-    #: registry name (``ALGORITHMS[name]``) and recipe name
+    A subclass registers itself with ``@register_algorithm`` (``sdamarl.algorithms.registry``) under
+    its ``name``; its config is ``recipes/<name>.yaml`` (:meth:`config_path`) and its recipe
+    ``recipes/<name>.py``. It owns the allowed values of its keys (``choices``, checked with the
+    shared ones by :meth:`check_config`) and any further check (:meth:`check`).
+    """
+
+    #: registry name (``ALGORITHMS[name]``), recipe and yaml name
     name: ClassVar[str] = ""
+    #: how tables and figures call it (the benchmark's default label)
+    label: ClassVar[str] = ""
+    #: allowed values of the algorithm's own enum-like keys (dotted keys → allowed values)
+    choices: ClassVar[Mapping[str, Sequence[Any]]] = {}
     #: on-policy algorithms learn from the fresh batch only (no replay)
     on_policy: ClassVar[bool] = False
     #: what the frames of :meth:`before_batch` are called in the logs (``frames/<name>``)
@@ -117,9 +133,28 @@ class Algorithm:
     steps: list[UpdateStep]
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
+        type(self).check_config(cfg)  # however it is built: recipe, load_run, bench_train, a test
         self.cfg, self.env = cfg, env
         self.algo = cfg.algo
         self.device = cfg.device
+
+    # -------------------------------------------------------------- config
+    @classmethod
+    def config_path(cls) -> Path:
+        """The algorithm's yaml, found by its name: ``recipes/<name>.yaml``."""
+        return RECIPES / f"{cls.name}.yaml"
+
+    @classmethod
+    def check_config(cls, cfg: DictConfig) -> None:
+        """Raise ``ValueError`` naming the key, the bad value and what is allowed: the shared
+        choices, the algorithm's ``choices`` and its own :meth:`check`. Every way of building an
+        algorithm from a config (recipes, ``sdamarl.runs.load_run``, ``bench_train``) runs it."""
+        check_choices(cfg, {**COMMON_CHOICES, **cls.choices})
+        cls.check(cfg)
+
+    @classmethod
+    def check(cls, cfg: DictConfig) -> None:
+        """Checks beyond :attr:`choices` (loss names, ranges...); none by default."""
 
     def step_loss(self, default: Callable[[], Any]) -> Any:
         """The loss of the algorithm's update step: ``algo.loss`` (a name registered with
@@ -141,9 +176,16 @@ class Algorithm:
     def updates_due(self, counters: Mapping[str, int], rb: SourceTaggedReplayBuffer | None) -> int:
         return 0
 
+    def store(
+        self, batch: TensorDictBase, rb: SourceTaggedReplayBuffer | None, counters: Mapping[str, int]
+    ) -> dict[str, float]:
+        """Line 10: what the loop calls after each behaviour batch (:meth:`process_batch` here;
+        off-policy algorithms also anneal the replay and report its sizes)."""
+        return self.process_batch(batch, rb)
+
     def make_collector(self, env: AUVTrackingEnv) -> ResumableCollector:
         """What collects the behaviour batches: the synchronous, exactly resumable
-        :class:`~sdamarl.trainer.ResumableCollector` over ``env`` by default (MA-A3C: workers)."""
+        :class:`~sdamarl.collect.ResumableCollector` over ``env`` by default (MA-A3C: workers)."""
         c = self.cfg.collector
         return ResumableCollector(env, self.collection_policy, c.frames_per_batch, c.total_frames)
 
@@ -231,6 +273,21 @@ class OffPolicyAlgorithm(Algorithm):
         rb.extend(self.transitions(batch), source=0)
         return {}
 
+    def store(
+        self, batch: TensorDictBase, rb: SourceTaggedReplayBuffer | None, counters: Mapping[str, int]
+    ) -> dict[str, float]:
+        """:meth:`process_batch`, then the importance-weight exponent β annealed linearly from
+        ``replay.beta`` to ``replay.beta_end`` over ``collector.total_frames``, and the sizes of the
+        buffer's partitions for the logs."""
+        stats = self.process_batch(batch, rb)
+        r = self.cfg.replay
+        if "beta_end" in r:
+            rb.beta = r.beta + (r.beta_end - r.beta) * min(
+                1.0, counters["frames"] / self.cfg.collector.total_frames
+            )
+        sizes = rb.size_per_source()
+        return {**stats, "buffer/source0": sizes[0], "buffer/source1": sizes[1]}
+
     def transitions(self, batch: TensorDictBase) -> TensorDictBase:
         """What a transition keeps in the buffer (``TRANSITION_KEYS``), flattened to ``[B]``."""
         return expand_done(batch).reshape(-1).select(*TRANSITION_KEYS)
@@ -254,3 +311,45 @@ class OffPolicyAlgorithm(Algorithm):
         self.schedule.load_state_dict(state["schedule"])
         if self.exploration is not None:
             self.exploration.load_state_dict(state["exploration"])
+
+
+# ------------------------------------------------------------------------------------ replay
+@dataclass
+class UpdateSchedule:
+    """Algorithm 3: no update until the buffer holds ``min_buffer`` (S_min) transitions, then
+    ``updates_per_step`` gradient updates every ``update_interval`` (I_update) frames."""
+
+    min_buffer: int
+    update_interval: int
+    updates_per_step: int
+    last_update_frame: int = 0
+
+    def due(self, frames: int, buffer_size: int) -> int:
+        """Number of gradient updates to run now (0 if none), given the frame counter."""
+        if buffer_size < self.min_buffer:
+            self.last_update_frame = frames
+            return 0
+        rounds = (frames - self.last_update_frame) // self.update_interval
+        self.last_update_frame += rounds * self.update_interval
+        return rounds * self.updates_per_step
+
+    def state_dict(self) -> dict[str, int]:
+        return {"last_update_frame": self.last_update_frame}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        self.last_update_frame = int(state["last_update_frame"])
+
+
+def make_replay_buffer(
+    replay: DictConfig, batch_size: int, seed: int, device="cpu"
+) -> SourceTaggedReplayBuffer:
+    """The source-tagged buffer of Algorithm 3 line 2 from the ``replay`` config section."""
+    return SourceTaggedReplayBuffer(
+        capacity=replay.capacity,
+        source1_capacity=replay.source1_capacity,
+        alpha=replay.alpha,
+        beta=replay.beta,
+        batch_size=batch_size,
+        seed=seed,
+        device=device,
+    )

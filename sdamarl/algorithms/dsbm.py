@@ -3,9 +3,10 @@
 Only the abstract is public; ``docs/dsbm.md`` says which words are the source's and which are ours.
 
 1. **Dynamic-switching attention** (``algo.attention``): the decentralised actors are
-   :class:`~sdamarl.switching_attention.SwitchingAttentionActor`, features
+   :class:`~sdamarl.algorithms.switching_attention.SwitchingAttentionActor`, features
    f = g·attention + (1 − g)·plain with g ``learned`` (σ of one input-dependent layer),
-   ``scheduled`` (:func:`~sdamarl.switching_attention.ramp` over frames, set in :meth:`DSBM.after_batch`),
+   ``scheduled`` (:func:`~sdamarl.algorithms.switching_attention.ramp` over frames, set in
+   :meth:`DSBM.after_batch`),
    ``attention`` (1) or ``plain`` (0: a plain MLP actor).
 2. **Dynamic-switching resampling** (``algo.resampling``): :class:`ResamplingSwitch` moves the replay
    source between uniform and prioritised draws when the mean training reward per batch stalls.
@@ -31,10 +32,10 @@ from tensordict import TensorDictBase
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import OffPolicyAlgorithm, build_critic
 from sdamarl.algorithms.maddpg import MADDPG
+from sdamarl.algorithms.registry import register_algorithm
+from sdamarl.algorithms.switching_attention import GATE_MODES, ObservationSlots, make_switching_actor, ramp
 from sdamarl.networks import OBS_KEY
 from sdamarl.replay import INDEX_KEY, WEIGHT_KEY, SourceTaggedReplayBuffer
-from sdamarl.switching_attention import GATE_MODES, ObservationSlots, make_switching_actor, ramp
-from sdamarl.trainer import check_choices
 
 __all__ = [
     "DSBM",
@@ -50,7 +51,7 @@ __all__ = [
 SCHEMES = ("uniform", "prioritised")
 #: ``algo.shaping.apply``: shape the sampled batch at the current weight, or the stored transitions
 SHAPING_MODES = ("sample", "store")
-#: DSBM's enum keys (the recipe adds ``algo.loss_function``)
+#: DSBM's enum keys (``DSBM.choices``; ``algo.loss_function`` is a shared key)
 DSBM_CHOICES = {
     "algo.attention.gate": GATE_MODES,
     "algo.resampling.start": SCHEMES,
@@ -171,17 +172,19 @@ class EarlyPhaseShaping:
 
 
 # ------------------------------------------------------------------------------------ the algorithm
+@register_algorithm
 class DSBM(OffPolicyAlgorithm):
     """MADDPG (TorchRL ``DDPGLoss``) with the switching-attention actor, the resampling switch and
     early-phase shaping (module docstring); every part from ``algo.attention``, ``algo.resampling``
     and ``algo.shaping``."""
 
     name = "dsbm"
+    label = "DSBM"
+    choices = DSBM_CHOICES
     _default_loss = MADDPG._default_loss  # DDPGLoss, per-agent keys, TD(0): the MADDPG baseline's
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)
-        check_choices(cfg, DSBM_CHOICES)
         a, net = self.algo, cfg.network
         att, rs, sh = a.attention, a.resampling, a.shaping
         self.gate_mode = att.gate
@@ -216,7 +219,7 @@ class DSBM(OffPolicyAlgorithm):
 
     @property
     def network(self):
-        """The :class:`~sdamarl.switching_attention.SwitchingAttentionActor` of the actors."""
+        """The :class:`~sdamarl.algorithms.switching_attention.SwitchingAttentionActor` of the actors."""
         return self.actor.module
 
     def _scheduled(self, frames: int) -> float:

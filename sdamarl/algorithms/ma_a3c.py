@@ -2,7 +2,7 @@
 
 Decentralised TanhNormal actors π_i(a_i | o_i), a centralised ego-first state-value critic V_i(s)
 (``algo.centralised_critic``), TorchRL's ``A2CLoss``. ``collector.workers`` worker processes
-(TorchRL ``MultiAsyncCollector``, :class:`~sdamarl.async_collector.AsyncCollector`) each step their
+(TorchRL ``MultiAsyncCollector``, :class:`~sdamarl.collect.AsyncCollector`) each step their
 own ``collector.num_envs`` worlds with their copy of the policy; every batch that arrives (a
 fragment of ``t_max = frames_per_batch / num_envs`` decisions of one worker's worlds, possibly
 collected by an older policy) gives ``algo.epochs × algo.minibatches`` (default 1 × 1) gradient
@@ -28,16 +28,19 @@ from torchrl.objectives import A2CLoss, ValueEstimators
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.masac import build_stochastic_actor
 from sdamarl.algorithms.onpolicy import OnPolicyAlgorithm, multiagent_keys
-from sdamarl.async_collector import AsyncCollector
+from sdamarl.algorithms.registry import register_algorithm
+from sdamarl.collect import AsyncCollector
 
 __all__ = ["MAA3C"]
 
 
+@register_algorithm
 class MAA3C(OnPolicyAlgorithm):
     """TorchRL ``A2CLoss`` on batches from asynchronous workers (``collector.workers`` >= 2) or
     collected synchronously (``collector.workers=1``: A2C)."""
 
     name = "ma_a3c"
+    label = "MA-A3C"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)

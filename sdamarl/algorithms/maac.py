@@ -2,7 +2,7 @@
 
 Everything but the critic is :class:`~sdamarl.algorithms.masac.MASAC` (TorchRL's ``SACLoss``:
 decentralised TanhNormal actors, twin critics made by ``SACLoss`` from one
-:class:`~sdamarl.attention.AttentionCritic`, a learned temperature, the prioritised buffer). Where
+:class:`~sdamarl.algorithms.attention.AttentionCritic`, a learned temperature, the prioritised buffer). Where
 this departs from the paper's discrete-action algorithm: ``docs/algorithms.md`` ("MAAC").
 """
 
@@ -12,18 +12,22 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule
 
 from envs import AUVTrackingEnv
+from sdamarl.algorithms.attention import QUERY_CHOICES, make_attention_critic
 from sdamarl.algorithms.masac import MASAC
-from sdamarl.attention import make_attention_critic
+from sdamarl.algorithms.registry import register_algorithm
 
 __all__ = ["MAAC"]
 
 
+@register_algorithm
 class MAAC(MASAC):
     """MASAC whose centralised critic is MAAC's attention critic (``algo.attention_heads`` heads,
     ``algo.attention_query`` query, ``algo.encoder_depth`` encoder layers; ``network.critic_hidden``
     wide, ``network.share_critic`` for the per-agent encoders and output MLP)."""
 
     name = "maac"
+    label = "MAAC"
+    choices = {"algo.attention_query": QUERY_CHOICES}  # noqa: RUF012
 
     def make_critic(self, cfg: DictConfig, env: AUVTrackingEnv) -> TensorDictModule:
         a, net = cfg.algo, cfg.network

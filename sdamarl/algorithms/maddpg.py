@@ -10,10 +10,12 @@ a TD(0) value estimator over per-agent reward and done flags.
 from __future__ import annotations
 
 from omegaconf import DictConfig
+from tensordict.nn import TensorDictModule
 from torchrl.objectives import DDPGLoss, TD3Loss, ValueEstimators
 
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import OffPolicyAlgorithm, build_actor, build_critic
+from sdamarl.algorithms.registry import register_algorithm
 from sdamarl.networks import ACTION_KEY, Q_KEY
 
 __all__ = ["AGENT_SIGNAL_KEYS", "MADDPG", "MATD3", "MULTIAGENT_KEYS"]
@@ -28,20 +30,27 @@ AGENT_SIGNAL_KEYS = {
 MULTIAGENT_KEYS = {"state_action_value": Q_KEY, **AGENT_SIGNAL_KEYS}
 
 
+@register_algorithm
 class MADDPG(OffPolicyAlgorithm):
     """TorchRL ``DDPGLoss``: one update step, two optimisers (critic ``loss_value``, actor
     ``loss_actor``), target actor and target critic soft-updated after their own optimiser."""
 
     name = "maddpg"
+    label = "MADDPG"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)
         self.actor = build_actor(cfg, env)
-        self.critic = build_critic(cfg, env, num_q=1)
+        self.critic = self.make_critic(cfg, env)
         self.loss = self.step_loss(self._default_loss)  # algo.loss swaps it (module:factory)
         self.steps = [self.actor_critic_step(self.loss)]
         self.add_exploration(self.actor)
         self.eval_policy = self.actor
+
+    def make_critic(self, cfg: DictConfig, env: AUVTrackingEnv) -> TensorDictModule:
+        """The centralised critic Q_i(o_1..o_N, a_1..a_N) of the ``network`` section (a subclass
+        may swap it: IDDPG's local critics)."""
+        return build_critic(cfg, env, num_q=1)
 
     def _default_loss(self) -> DDPGLoss:
         a = self.algo
@@ -53,18 +62,20 @@ class MADDPG(OffPolicyAlgorithm):
         return loss
 
 
+@register_algorithm
 class MATD3(MADDPG):
     """TorchRL ``TD3Loss``: twin critics (clipped double-Q), target policy smoothing
     N(0, ``algo.target_policy_noise``²) clipped at ``algo.target_noise_clip``, the actor (and, through
     the learner, the target actor) every ``algo.policy_delay`` updates."""
 
     name = "matd3"
+    label = "MATD3"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         OffPolicyAlgorithm.__init__(self, cfg, env)
         a = self.algo
         self.actor = build_actor(cfg, env)
-        self.critic = build_critic(cfg, env, num_q=1)  # TD3Loss makes the twin copies
+        self.critic = self.make_critic(cfg, env)  # TD3Loss makes the twin copies
         self.loss = self.step_loss(self._default_loss)
         self.steps = [self.actor_critic_step(self.loss, actor_every=int(a.policy_delay))]
         self.add_exploration(self.actor)

@@ -25,15 +25,18 @@ from torchrl.objectives.multiagent import IPPOLoss, MAPPOLoss
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.masac import build_stochastic_actor
 from sdamarl.algorithms.onpolicy import OnPolicyAlgorithm, multiagent_keys
+from sdamarl.algorithms.registry import register_algorithm
 
 __all__ = ["MAPPO"]
 
 
+@register_algorithm
 class MAPPO(OnPolicyAlgorithm):
     """TorchRL ``MAPPOLoss`` (``IPPOLoss`` without a centralised critic): one update step per
     minibatch, an actor optimiser (surrogate + entropy) and a critic optimiser (value loss)."""
 
     name = "mappo"
+    label = "MAPPO"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)

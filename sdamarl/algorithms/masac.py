@@ -18,6 +18,7 @@ from torchrl.objectives import SACLoss, ValueEstimators
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import OffPolicyAlgorithm, build_critic
 from sdamarl.algorithms.maddpg import MULTIAGENT_KEYS
+from sdamarl.algorithms.registry import register_algorithm
 from sdamarl.multiagent_mlp import StackedMultiAgentMLP
 from sdamarl.networks import ACTION_KEY, OBS_KEY
 
@@ -57,11 +58,13 @@ def build_stochastic_actor(
     )
 
 
+@register_algorithm
 class MASAC(OffPolicyAlgorithm):
     """TorchRL ``SACLoss``: one update step, three optimisers — critic (``loss_qvalue``), actor
     (``loss_actor``) and temperature (``loss_alpha``)."""
 
     name = "masac"
+    label = "MASAC"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)

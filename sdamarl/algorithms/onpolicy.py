@@ -6,7 +6,7 @@ replay:
 1. :func:`compute_advantages`: the loss module's value estimator (TorchRL's ``GAE``) runs once on
    the whole ``[worlds, time]`` batch with the critic as it is now (no gradient), writing
    ``("agents", "advantage")`` and ``("agents", "value_target")``. Per-agent ``done`` and
-   ``terminated`` come from :func:`~sdamarl.trainer.expand_done`. A **truncation** (the episode
+   ``terminated`` come from :func:`~sdamarl.collect.expand_done`. A **truncation** (the episode
    limit, or the end of the batch) is not a termination: GAE bootstraps from V(s') there
    (``terminated`` is False) and only stops the recursion (``done``); a termination would
    bootstrap with 0.
@@ -32,9 +32,9 @@ from torchrl.objectives import LossModule
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import Algorithm
 from sdamarl.algorithms.maddpg import AGENT_SIGNAL_KEYS
+from sdamarl.collect import expand_done
 from sdamarl.learner import Objective, UpdateStep, params
 from sdamarl.networks import ACTION_KEY, VALUE_KEY, make_value_network
-from sdamarl.trainer import expand_done
 
 __all__ = [
     "ADVANTAGE_KEY",

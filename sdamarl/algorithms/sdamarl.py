@@ -5,15 +5,26 @@ Normal agents: decentralised DDPG actors, centralised critics (``algo.base``); a
 diffusion policies (eq23-26) with their own twin critics whose backup maximises over EMA-policy
 candidates (eq27-29), trained on the harvested source-1 experience that the EMA diffusion policy
 collects in worlds of its own (Algorithm 2). See ``docs/training.md``.
+
+Everything Algorithm 3 adds to the shared loop and learner lives here: what ``algo.base`` makes of
+the normal agents (:func:`base_settings`), the harvest (Algorithm 2: :func:`make_harvest_policy`,
+:func:`store_harvest`), the quality labels (Algorithm 1: :func:`make_labeller`,
+:func:`store_transitions`), the registered loss factories of its four update steps (``algo.actor_loss``,
+``algo.critic_loss``, ``algo.diffusion_loss``, ``algo.diffusion_critic_loss``; add your own with
+``sdamarl.algorithms.register_loss``) and the :class:`SDAMARL` hooks.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from typing import Any
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, ClassVar
 
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import DDPGLoss, LossModule, TD3Loss, ValueEstimators
 
 from envs import AUVTrackingEnv
 from sdamarl.algorithms.base import (
@@ -23,31 +34,270 @@ from sdamarl.algorithms.base import (
     critic_params,
     objective_keys,
 )
-from sdamarl.diffusion import DiffusionPolicy, ema_copy, ema_update, make_diffusion_policy, sync
+from sdamarl.algorithms.maddpg import MULTIAGENT_KEYS
+from sdamarl.algorithms.registry import LOSS_KEYS, register_algorithm, register_loss, resolve_loss
+from sdamarl.collect import TRANSITION_KEYS, ResumableCollector, expand_done, make_env
+from sdamarl.diffusion import (
+    SAMPLERS,
+    SCHEDULES,
+    DiffusionActor,
+    DiffusionPolicy,
+    ema_copy,
+    ema_update,
+    make_diffusion_policy,
+    sync,
+)
+from sdamarl.evaluation import batch_stats
 from sdamarl.labels import QualityLabeller
 from sdamarl.learner import Objective, UpdateStep, params
+from sdamarl.losses import BCRegularisedActorLoss, DiffusionActorLoss, DiffusionCandidates, TwinQLoss
+from sdamarl.networks import ACTION_KEY, critic_view
 from sdamarl.replay import SourceTaggedReplayBuffer
-from sdamarl.trainer import (
-    ResumableCollector,
-    base_settings,
-    check_loss_names,
-    make_env,
-    make_harvest_policy,
-    make_labeller,
-    resolve_loss,
-    store_harvest,
-    store_transitions,
-)
 
-__all__ = ["SDAMARL"]
+__all__ = [
+    "BASES",
+    "HARVEST_MODES",
+    "SDAMARL",
+    "base_settings",
+    "check_loss_names",
+    "make_harvest_policy",
+    "make_labeller",
+    "store_harvest",
+    "store_transitions",
+]
+
+#: ``algo.base``: what the normal agents are (Algorithm 3 line 1 says MADDPG).
+BASES = ("maddpg", "matd3")
+#: ``algo.harvest``: who produces source 1 (Algorithm 2: the diffusion policy acting in the world).
+HARVEST_MODES = ("diffusion", "behaviour")
 
 
+def base_settings(algo: DictConfig) -> dict[str, Any]:
+    """What ``algo.base`` makes of the normal agents; explicit ``algo.*`` values override.
+
+    - ``maddpg`` (Algorithm 3 line 1): one centralised critic per agent, no target smoothing,
+      the actor updated with every critic update;
+    - ``matd3``: twin critics (clipped double-Q), target policy smoothing N(0, 0.2²) clipped at
+      ±0.5, the actor (and its target) updated every 2nd critic update (Fujimoto et al. 2018).
+    """
+    if algo.base not in BASES:
+        raise ValueError(f"bad value for 'algo.base': {algo.base!r}; allowed: {list(BASES)}")
+    matd3 = algo.base == "matd3"
+    out = {
+        "num_q": 2 if matd3 else 1,
+        "policy_delay": 2 if matd3 else 1,
+        "target_policy_noise": 0.2 if matd3 else 0.0,
+        "target_noise_clip": 0.5,
+    }
+    for key in ("policy_delay", "target_policy_noise", "target_noise_clip"):
+        if algo.get(key) is not None:
+            out[key] = algo[key]
+    if (
+        isinstance(out["policy_delay"], bool)
+        or not isinstance(out["policy_delay"], int)
+        or (out["policy_delay"] < 1)
+    ):
+        raise ValueError(f"bad value for 'algo.policy_delay': {out['policy_delay']!r}; allowed: an int >= 1")
+    return out
+
+
+def check_loss_names(algo: DictConfig) -> None:
+    """Raise ``ValueError`` for a loss name that is neither registered nor importable."""
+    kinds = ["actor", "critic"] + (["diffusion", "diffusion_critic"] if algo.diffusion else [])
+    for kind in kinds:
+        resolve_loss(kind, algo[LOSS_KEYS[kind]])
+
+
+# ---- harvest
+def make_harvest_policy(
+    policy: DiffusionPolicy,
+    env: AUVTrackingEnv,
+    sigma: float = 0.1,
+    sampler: str = "ddpm",
+    steps: int | None = None,
+) -> TensorDictSequential:
+    """Algorithm 2 line 6: ``a = π_θ(s) + N(0, σ)`` with the (EMA) diffusion policy ``policy``.
+
+    The policy samples with ``sampler`` over ``steps`` reverse steps (None = all T; set on the
+    policy as its acting sampler); the Gaussian noise is constant (TorchRL's
+    ``AdditiveGaussianModule`` with ``sigma_init = sigma_end``) and the action is clipped to [-1, 1].
+    """
+    policy.act_sampler = sampler
+    policy.act_steps = None if steps is None else policy._check_steps(int(steps))
+    noise = AdditiveGaussianModule(
+        spec=env.full_action_spec,
+        sigma_init=float(sigma),
+        sigma_end=float(sigma),
+        annealing_num_steps=1,
+        action_key=ACTION_KEY,
+        device=env.device,
+    )
+    return TensorDictSequential(DiffusionActor(policy), noise)
+
+
+def store_transitions(
+    batch: TensorDictBase,
+    rb: SourceTaggedReplayBuffer,
+    labeller: QualityLabeller | None,
+    supervised: bool = True,
+) -> dict[str, float]:
+    """Algorithm 3 lines 8-12 with Algorithm 2: flatten ``batch`` to transitions, label them,
+    store all as source 0 and the harvested ones (also) as source 1.
+
+    With ``supervised=False`` (or no labeller) nothing is labelled or harvested and nothing is
+    returned; otherwise the share of harvested steps and of valid agent-steps.
+    """
+    flat = expand_done(batch).reshape(-1)
+    stats: dict[str, float] = {}
+    harvest = None
+    if supervised and labeller is not None:
+        labels, harvest = labeller(flat)
+        stats = {"harvest_share": harvest.float().mean().item(), "label_share": labels.float().mean().item()}
+    data = flat.select(*TRANSITION_KEYS)
+    rb.extend(data, source=0)
+    if harvest is not None and harvest.any():
+        rb.extend(data[harvest], source=1)
+    return stats
+
+
+def store_harvest(
+    batch: TensorDictBase,
+    rb: SourceTaggedReplayBuffer,
+    labeller: QualityLabeller | None,
+) -> dict[str, float]:
+    """Algorithm 2 on a rollout of the diffusion policy: label every step (Algorithm 1) and store
+    the harvested ones as source 1; the rest is dropped. Without a labeller (``supervised=false``)
+    nothing is judged and every step goes to source 0. Returns the harvested share."""
+    flat = expand_done(batch).reshape(-1)
+    data = flat.select(*TRANSITION_KEYS)
+    if labeller is None:
+        rb.extend(data, source=0)
+        return {"harvest/harvest_share": 0.0, "harvest/label_share": 0.0}
+    labels, harvest = labeller(flat)
+    if harvest.any():
+        rb.extend(data[harvest], source=1)
+    return {
+        "harvest/harvest_share": harvest.float().mean().item(),
+        "harvest/label_share": labels.float().mean().item(),
+    }
+
+
+def make_labeller(labels: DictConfig, decision_period: float = 8.0) -> QualityLabeller:
+    """Algorithm 1 / 2 settings from the ``labels`` config section (angle in degrees);
+    ``decision_period`` (s, the world's) converts the held current into its drift over a step."""
+    return QualityLabeller(
+        labels.eps_min,
+        math.radians(labels.theta_threshold_deg),
+        labels.min_ratio,
+        drift_correction=bool(labels.get("drift_correction", True)),
+        decision_period=float(decision_period),
+    )
+
+
+# ---- losses
+@register_loss("actor", "bc_regularised")
+def _bc_actor_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    return BCRegularisedActorLoss(
+        algorithm.actor,
+        algorithm.critic,
+        algorithm.ema_policy,
+        bc_coef=0.0,  # SDAMARL switches the BC term on (algo.bc_weight, from ema_start)
+        q_head=a.q_head,
+        diffusion_sampler=a.bc_sampler,
+        diffusion_steps=a.bc_steps,
+    )
+
+
+@register_loss("critic", "twin_q")
+def _twin_q_critic_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    base = algorithm.base
+    return TwinQLoss(
+        algorithm.critic,
+        actor_network=algorithm.actor,
+        gamma=a.gamma,
+        policy_noise=base["target_policy_noise"],
+        noise_clip=base["target_noise_clip"],
+        loss_function=a.loss_function,
+    )
+
+
+@register_loss("diffusion", "diffusion_ql")
+def _diffusion_ql_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    return DiffusionActorLoss(algorithm.policy, algorithm.d_critic, eta=a.eta, grad_steps=a.grad_steps)
+
+
+@register_loss("diffusion_critic", "twin_q_max")
+def _twin_q_max_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    cand = DiffusionCandidates(
+        algorithm.ema_policy,
+        num_candidates=a.num_candidates,
+        sampler=a.candidate_sampler,
+        steps=a.candidate_steps,
+    )
+    return TwinQLoss(algorithm.d_critic, cand, gamma=a.gamma, loss_function=a.loss_function)
+
+
+def _torchrl_keys(loss: LossModule, a: DictConfig) -> LossModule:
+    """Point a TorchRL multi-agent loss at this world's keys and give it a TD(0) estimator."""
+    keys = dict(MULTIAGENT_KEYS)
+    if "action" in loss._AcceptedKeys.__dataclass_fields__:
+        keys["action"] = ACTION_KEY
+    loss.set_keys(**keys)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=a.gamma)
+    return loss
+
+
+@register_loss("critic", "td3")
+def _td3_critic_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    """TorchRL's ``TD3Loss`` as the normal agents' critic step (its ``loss_qvalue``): twin copies
+    of the critic, target smoothing N(0, σ²) with σ = ``algo.target_policy_noise`` (0.2 if unset)."""
+    noise = a.target_policy_noise if a.get("target_policy_noise") is not None else 0.2
+    clip = a.target_noise_clip if a.get("target_noise_clip") is not None else 0.5
+    loss = TD3Loss(
+        algorithm.actor,
+        algorithm.critic,
+        bounds=(-1.0, 1.0),
+        num_qvalue_nets=2,
+        policy_noise=float(noise),
+        noise_clip=float(clip),
+        loss_function=a.loss_function,
+    )
+    return _torchrl_keys(loss, a)
+
+
+@register_loss("actor", "ddpg")
+def _ddpg_actor_loss(algorithm: Any, a: DictConfig) -> LossModule:
+    """TorchRL's ``DDPGLoss`` as the normal agents' actor step (its ``loss_actor``: −Q₁, no BC term),
+    on the critic as the critic step trains it (``sdamarl.networks.critic_view``)."""
+    crit = algorithm.critic_loss
+    net = "qvalue_network" if getattr(crit, "qvalue_network_params", None) is not None else "value_network"
+    loss = DDPGLoss(algorithm.actor, critic_view(crit, net), delay_actor=False, delay_value=False)
+    return _torchrl_keys(loss, a)
+
+
+# ------------------------------------------------------------------------------------ the algorithm
+@register_algorithm
 class SDAMARL(OffPolicyAlgorithm):
-    """Algorithm 3. Attributes used by the loss factories (``sdamarl.trainer.register_loss``):
-    ``actor``, ``critic``, ``policy``, ``ema_policy``, ``d_critic``, ``bc_weight``, ``base``."""
+    """Algorithm 3. Attributes a loss factory may read (``register_loss``): ``actor``, ``critic``,
+    ``critic_loss`` (built first), ``policy``, ``ema_policy``, ``d_critic``, ``base``."""
 
     name = "sdamarl"
+    label = "SDA-MARL"
     extra_frames_name = "harvest"
+    choices: ClassVar[Mapping[str, Sequence[Any]]] = {
+        "algo.base": BASES,
+        "algo.harvest": HARVEST_MODES,
+        "algo.schedule": SCHEDULES,
+        "algo.candidate_sampler": SAMPLERS,
+        "algo.bc_sampler": SAMPLERS,
+        "harvest.sampler": SAMPLERS,
+        "algo.q_head": ("first", "min", "mean"),
+    }
+
+    @classmethod
+    def check(cls, cfg: DictConfig) -> None:
+        base_settings(cfg.algo)
+        check_loss_names(cfg.algo)  # registered names (register_loss) or "module:factory"
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)
@@ -58,7 +308,6 @@ class SDAMARL(OffPolicyAlgorithm):
         self.critic = build_critic(cfg, env, num_q=self.base["num_q"])
         # the diffusion agents: policy, EMA copy, twin critics (eq27)
         self.diffusion = bool(a.diffusion)
-        self.bc_weight = float(a.bc_weight) if self.diffusion else 0.0
         self.policy: DiffusionPolicy | None = None
         self.ema_policy: DiffusionPolicy | None = None
         self.d_critic = None
@@ -81,69 +330,49 @@ class SDAMARL(OffPolicyAlgorithm):
         self._rb: SourceTaggedReplayBuffer | None = None
 
         # loss modules (registered names or module:factory) and the update steps of lines 14-21
-        check_loss_names(a)
         self.critic_loss = resolve_loss("critic", a.critic_loss)(self, a)  # first: an actor loss may
         self.actor_loss = resolve_loss("actor", a.actor_loss)(self, a)  # read the critic it trains
-        if hasattr(self.actor_loss, "bc_coef"):
-            self.actor_loss.bc_coef = 0.0  # switched on once the diffusion policy is trained (ema_start)
-        lr = float(a.lr)
+        self._switch_bc()
+        critic_lr, actor_lr = float(a.critic_lr or a.lr), float(a.actor_lr or a.lr)
         self.steps = [
-            UpdateStep(
+            self._step(
                 "critic",
                 self.critic_loss,
-                {
-                    "critic": Objective(
-                        critic_params(self.critic_loss),
-                        float(a.critic_lr or lr),
-                        objective_keys(self.critic_loss, "critic"),
-                    )
-                },
+                critic_lr,
+                objective_keys(self.critic_loss, "critic"),
                 priorities=True,
-            ),
-            UpdateStep(
+            ),  # line 14-15: eq27, eq29
+            self._step(
                 "actor",
                 self.actor_loss,
-                {
-                    "actor": Objective(
-                        params(self.actor_loss, "actor_network"),
-                        float(a.actor_lr or lr),
-                        objective_keys(self.actor_loss, "actor"),
-                    )
-                },
+                actor_lr,
+                objective_keys(self.actor_loss, "actor"),
                 every=int(self.base["policy_delay"]),
-            ),
+            ),  # line 16
         ]
         if self.diffusion:
             self.diffusion_loss = resolve_loss("diffusion", a.diffusion_loss)(self, a)
             self.d_critic_loss = resolve_loss("diffusion_critic", a.diffusion_critic_loss)(self, a)
-            d_batch = "harvested" if a.supervised else "mixed"
-            ready = self._has_harvest if a.supervised else None
+            d_lr = float(a.diffusion_lr or a.lr)
+            on = {
+                "batch": "harvested" if a.supervised else "mixed",
+                "every": int(a.diffusion_interval),
+                "ready": self._has_harvest if a.supervised else None,
+            }
             self.steps += [
-                UpdateStep(
+                self._step(
                     "d_critic",
                     self.d_critic_loss,
-                    {
-                        "d_critic": Objective(
-                            params(self.d_critic_loss, "qvalue_network"), float(a.critic_lr or lr)
-                        )
-                    },
-                    batch=d_batch,
-                    every=int(a.diffusion_interval),
-                    ready=ready,
+                    critic_lr,  # lines 17-18: eq27-29
                     priorities=bool(a.diffusion_priorities),
+                    **on,
                 ),
-                UpdateStep(
+                self._step(
                     "diffusion",
                     self.diffusion_loss,
-                    {
-                        "diffusion": Objective(
-                            params(self.diffusion_loss, "actor_network"), float(a.diffusion_lr or lr)
-                        )
-                    },
-                    batch=d_batch,
-                    every=int(a.diffusion_interval),
-                    ready=ready,
+                    d_lr,  # lines 19-20: eq23-26, EMA
                     after=self._after_diffusion_step,
+                    **on,
                 ),
             ]
 
@@ -161,6 +390,27 @@ class SDAMARL(OffPolicyAlgorithm):
         if self.diffusion and a.supervised:
             self.labeller = make_labeller(cfg.labels, env.cfg.decision_period)
 
+    @staticmethod
+    def _step(
+        name: str, loss: LossModule, lr: float, keys: list[str] | None = None, **kwargs: Any
+    ) -> UpdateStep:
+        """One of the four update steps: one optimiser named like the step, on what the loss
+        trains (its actor network, or its critic), summing ``keys`` (None: every ``loss_*``)."""
+        trained = params(loss, "actor_network") if name in ("actor", "diffusion") else critic_params(loss)
+        return UpdateStep(name, loss, {name: Objective(trained, lr, keys)}, **kwargs)
+
+    @property
+    def bc_on(self) -> bool:
+        """Whether the DDPG actors' BC term is on: with diffusion agents, from ``algo.ema_start``
+        diffusion updates (an untrained diffusion policy would pull the actors towards noise)."""
+        return self.diffusion and self.diffusion_updates >= self.algo.ema_start
+
+    def _switch_bc(self) -> None:
+        """The one place that sets the actor loss's BC weight: ``algo.bc_weight`` when
+        :attr:`bc_on`, else 0 (a swapped-in actor loss without a BC term is left alone)."""
+        if hasattr(self.actor_loss, "bc_coef"):
+            self.actor_loss.bc_coef = float(self.algo.bc_weight) if self.bc_on else 0.0
+
     # -------------------------------------------------------------- hooks
     def _has_harvest(self) -> bool:
         return self._rb is not None and self._rb.size_per_source()[1] > 0
@@ -174,8 +424,7 @@ class SDAMARL(OffPolicyAlgorithm):
             sync(self.ema_policy, self.policy)
         elif self.diffusion_updates % a.ema_interval == 0:
             ema_update(self.ema_policy, self.policy, a.ema_decay)
-        if self.diffusion_updates >= a.ema_start and hasattr(self.actor_loss, "bc_coef"):
-            self.actor_loss.bc_coef = self.bc_weight
+        self._switch_bc()
 
     def sources(self, rb: SourceTaggedReplayBuffer | None) -> dict[str, Callable[[], TensorDictBase]]:
         self._rb = rb
@@ -190,8 +439,6 @@ class SDAMARL(OffPolicyAlgorithm):
         self, counters: Mapping[str, int], rb: SourceTaggedReplayBuffer | None
     ) -> tuple[int, dict[str, float]]:
         """Alg. 3 line 6 (Alg. 2): a harvest round every ``harvest.interval`` behaviour batches."""
-        from sdamarl.trainer import batch_stats
-
         h = self.cfg.harvest
         if self.harvester is None or counters["batches"] % h.interval:
             return 0, {}
@@ -214,10 +461,7 @@ class SDAMARL(OffPolicyAlgorithm):
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
         out = super().state_dict()
-        out.update(
-            diffusion_updates=self.diffusion_updates,
-            bc_coef=getattr(self.actor_loss, "bc_coef", 0.0),
-        )
+        out["diffusion_updates"] = self.diffusion_updates  # the BC switch follows from it
         if self.ema_policy is not None:
             out["ema_policy"] = self.ema_policy.state_dict()
         if self.harvester is not None:
@@ -227,8 +471,7 @@ class SDAMARL(OffPolicyAlgorithm):
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         super().load_state_dict(state)
         self.diffusion_updates = int(state["diffusion_updates"])
-        if hasattr(self.actor_loss, "bc_coef"):
-            self.actor_loss.bc_coef = float(state["bc_coef"])
+        self._switch_bc()
         if self.ema_policy is not None:
             self.ema_policy.load_state_dict(state["ema_policy"])
         if self.harvester is not None:

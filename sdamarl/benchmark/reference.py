@@ -14,9 +14,9 @@ import torch
 
 from envs import PursuitExpert
 from sdamarl.benchmark.cells import REPO
+from sdamarl.collect import make_env
 from sdamarl.evaluation import episode_metrics, summarize, tracking_metrics
 from sdamarl.loop import configure
-from sdamarl.trainer import make_env
 
 __all__ = ["reference_metrics", "write_references"]
 

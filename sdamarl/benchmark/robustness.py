@@ -22,8 +22,8 @@ import torch
 from omegaconf import OmegaConf
 
 from envs.config import build_world_config
+from sdamarl.evaluation import evaluate
 from sdamarl.runs import load_run
-from sdamarl.trainer import evaluate
 
 __all__ = ["SONAR_NOISE_KEYS", "conditions", "evaluate_robustness"]
 

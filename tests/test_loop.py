@@ -1,4 +1,5 @@
-"""End-to-end tests of the SDA-MARL training loop (recipes/sdamarl.py + sdamarl.trainer)."""
+"""End-to-end tests of the training loop (sdamarl.loop) through the SDA-MARL recipe, and its pieces
+(collection, the update schedule, evaluation)."""
 
 from __future__ import annotations
 
@@ -11,15 +12,10 @@ import torch
 from recipe_runs import SHORT, flat, load_recipe, loss_params
 from recipe_runs import TINY as TINY_RUN
 
-from sdamarl.evaluation import METRIC_KEYS
-from sdamarl.trainer import (
-    ResumableCollector,
-    UpdateSchedule,
-    evaluate,
-    load_checkpoint,
-    make_env,
-    make_exploration_policy,
-)
+from sdamarl.algorithms.base import UpdateSchedule
+from sdamarl.checkpoint import load_checkpoint
+from sdamarl.collect import ResumableCollector, make_env, make_exploration_policy
+from sdamarl.evaluation import METRIC_KEYS, evaluate
 
 sdamarl_recipe = load_recipe("sdamarl")
 evaluate_recipe = load_recipe("evaluate")
@@ -89,7 +85,7 @@ def test_ablation_switches_run(tmp_path, extra):
     assert set(metrics) == RUN_KEYS
     state = load_checkpoint(out)
     if extra == ["algo.diffusion=false"]:
-        assert "diffusion" not in state["learner"]["losses"] and state["algorithm"]["bc_coef"] == 0.0
+        assert "diffusion" not in state["learner"]["losses"] and state["algorithm"]["diffusion_updates"] == 0
         assert state["counters"]["extra_frames"] == 0  # no harvest without diffusion agents
 
 

@@ -38,7 +38,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
-from sdamarl.attention import AgentLinear
+from sdamarl.algorithms.attention import AgentLinear
 from sdamarl.networks import ACTION_KEY, OBS_KEY
 
 __all__ = [

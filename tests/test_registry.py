@@ -1,0 +1,98 @@
+"""The algorithm layer's structure: algorithms register themselves, own their allowed values and
+find their yaml by name; every way of building one from a config refuses the same bad values."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+
+import pytest
+from omegaconf import OmegaConf
+from recipe_runs import ROOT, TINY
+
+from sdamarl.algorithms import ALGORITHMS, Algorithm, get_algorithm, register_algorithm
+from sdamarl.algorithms.base import COMMON_CHOICES
+from sdamarl.loop import configure, recipe
+from sdamarl.runs import load_run
+
+BUILT_IN = ("sdamarl", "maddpg", "matd3", "masac", "maac", "mappo", "ma_a3c", "dsbm")
+
+
+def _choice_keys() -> list[tuple[str, str]]:
+    return [(name, key) for name in BUILT_IN for key in {**COMMON_CHOICES, **ALGORITHMS[name].choices}]
+
+
+def test_there_is_no_trainer_module():
+    assert importlib.util.find_spec("sdamarl.trainer") is None
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_algorithm_is_registered_under_its_recipe_and_yaml_name(name):
+    cls = get_algorithm(name)
+    assert cls.name == name and cls.label
+    assert cls.config_path() == ROOT / "recipes" / f"{name}.yaml" and cls.config_path().exists()
+    assert (ROOT / "recipes" / f"{name}.py").exists()
+    assert configure(name, TINY).algorithm == name  # the saved config names it (evaluate rebuilds it)
+
+
+def test_a_decorated_class_registers_itself_and_an_unknown_name_is_refused():
+    @register_algorithm
+    class Dummy(Algorithm):
+        name = "dummy_for_test"
+
+    try:
+        assert get_algorithm("dummy_for_test") is Dummy
+    finally:
+        del ALGORITHMS["dummy_for_test"]
+    with pytest.raises(ValueError, match=r"unknown algorithm 'nope'; allowed: "):
+        recipe("nope")
+    with pytest.raises(ValueError, match="has no name"):
+        register_algorithm(type("Nameless", (Algorithm,), {}))
+
+
+def test_a_recipe_runs_only_its_own_algorithm():
+    with pytest.raises(ValueError, match="bad value for 'algorithm': 'matd3'"):
+        configure("maddpg", [*TINY, "algorithm=matd3"])
+
+
+@pytest.mark.parametrize(("name", "key"), _choice_keys())
+def test_a_bad_choice_is_refused_by_the_recipe_and_by_the_class(name, key):
+    with pytest.raises(ValueError, match=re.escape(f"bad value for '{key}'")):
+        configure(name, [*TINY, f"{key}=not_a_choice"])
+    cfg = configure(name, TINY)  # a config that skipped the recipe (load_run, bench_train, user code)
+    OmegaConf.update(cfg, key, "not_a_choice")
+    with pytest.raises(ValueError, match=re.escape(f"bad value for '{key}': 'not_a_choice'; allowed: ")):
+        get_algorithm(name)(cfg, None)  # refused before anything is built
+
+
+@pytest.mark.parametrize(("name", "key"), [k for k in _choice_keys() if k[1] != "algo.loss_function"][:4])
+def test_load_run_refuses_a_saved_config_with_a_bad_choice(tmp_path, name, key):
+    cfg = configure(name, [*TINY, f"out_dir={tmp_path}"])
+    OmegaConf.update(cfg, key, "not_a_choice")
+    OmegaConf.save(cfg, tmp_path / "config.yaml")
+    (tmp_path / "checkpoint.pt").write_bytes(b"")  # never read: the config is refused first
+    with pytest.raises(ValueError, match=re.escape(f"bad value for '{key}'")):
+        load_run(tmp_path)
+
+
+def test_bench_train_refuses_a_bad_choice():
+    spec = importlib.util.spec_from_file_location("recipe_bench_train", ROOT / "recipes" / "bench_train.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    with pytest.raises(ValueError, match=re.escape("bad value for 'algo.schedule'")):
+        mod.Round("sdamarl", [*TINY, "algo.schedule=quadratic"])
+    with pytest.raises(ValueError, match=re.escape("bad value for 'algo.loss_function'")):
+        mod.Round("matd3", [*TINY, "algo.loss_function=l3"])
+
+
+def test_a_recipe_is_its_algorithm_box_and_one_line_of_wiring():
+    """No recipe repeats the loop or the checks: below its docstring (the algorithm box) a recipe is
+    the script boilerplate and ``recipe(name)``."""
+    for path in sorted((ROOT / "recipes").glob("*.py")):
+        if path.stem not in ALGORITHMS:
+            continue
+        code = [line for line in path.read_text().split('"""', 2)[2].splitlines() if line.strip()]
+        assert f'configure, main = recipe("{path.stem}")' in " ".join(code), path.name
+        assert len(code) <= 8, path.name
