@@ -16,6 +16,11 @@ Choices the paper leaves open (see ``docs/replay_and_labels.md``):
   displacement through the water, ``Δp − c·Δt`` (``c`` the current at the agent held over the
   decision, ``Δt`` the decision period), so a drifting agent with zero thrust is not "moving";
   eq33 stays on true positions. ``drift_correction=False`` is the paper's raw ``Δp``.
+
+Beyond the paper (off by default; issue 18), ``hold``: an agent-step that starts and ends within
+the tracking threshold of its target (distance < ``hold_threshold × ring_radius``, the world's
+``normalized_distance < 0.08`` of the evaluation's tracking accuracy) is valid too, whether or not
+it moved ε_min or got closer: Algorithm 1 alone never labels station-keeping valid.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ CURRENT_KEY = ("agents", "info", "current")  # m/s at each agent, held over the 
 LABEL_KEY = ("agents", "quality_label")
 HARVEST_KEY = "harvest"
 DEFAULT_DECISION_PERIOD = 8.0  # s, the default world's decision period (0.1 s x 80 sub-steps)
+DEFAULT_RING_RADIUS = 2000.0  # m, the default world's ring radius (normalized_distance = d / it)
+DEFAULT_HOLD_THRESHOLD = 0.08  # of the ring radius: sdamarl.evaluation.TRACKING_THRESHOLD
 
 
 def _check_params(eps_min: float, theta_threshold: float) -> None:
@@ -65,6 +72,20 @@ def _check_period(decision_period: float) -> None:
         )
 
 
+def _check_positive(name: str, value: float, hint: str) -> None:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ValueError(f"{name} must be a finite number > 0 ({hint}), got {name}={value!r}")
+
+
+def _check_flag(name: str, value: bool) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
 def _check_ratio(min_ratio: float) -> None:
     if not (0.0 <= min_ratio <= 1.0):
         raise ValueError(f"min_ratio must be in [0, 1] (Alg. 2 uses 1/3), got {min_ratio!r}")
@@ -79,8 +100,9 @@ def quality_labels(
     theta_threshold: float,
     current: torch.Tensor | None = None,
     decision_period: float | None = None,
+    hold_radius: float | None = None,
 ) -> torch.Tensor:
-    """Per-agent quality label ``L_i`` of Algorithm 1.
+    """Per-agent quality label ``L_i`` of Algorithm 1 (optionally also accepting holding).
 
     Args:
         p_prev, p_curr: agent positions before / after the step, ``[..., N, D]``.
@@ -93,11 +115,17 @@ def quality_labels(
             displacement through the water ``Δp − current·decision_period``; None (default) is
             the paper's raw ``Δp``. eq33 always uses the true positions.
         decision_period: duration of the step in seconds, needed with ``current``.
+        hold_radius: beyond the paper: given (same unit as positions, > 0), a step with
+            ``||p_prev − target_prev|| < hold_radius`` and ``||p_curr − target_curr|| <
+            hold_radius`` is valid too (holding station on the target); None (default) is
+            Algorithm 1 exactly.
 
     Returns:
-        bool tensor ``[..., N]``: ``valid`` of eq34b.
+        bool tensor ``[..., N]``: ``valid`` of eq34b (``∨ hold`` with ``hold_radius``).
     """
     _check_params(eps_min, theta_threshold)
+    if hold_radius is not None:
+        _check_positive("hold_radius", hold_radius, "position units, e.g. 0.08 x ring radius")
     if (current is None) != (decision_period is None):
         raise ValueError(
             "give both current and decision_period (drift correction) or neither (raw eq31); got "
@@ -134,7 +162,10 @@ def quality_labels(
     d_curr = torch.linalg.vector_norm(p_curr - target_curr, dim=-1)
     d_prev = torch.linalg.vector_norm(p_prev - target_prev, dim=-1)
     converge = d_curr < d_prev  # eq33, target taken at each time (moving targets)
-    return (moved & aligned & converge).expand(shape[:-1])  # eq34b
+    valid = moved & aligned & converge  # eq34b
+    if hold_radius is not None:  # beyond the paper: within the tracking margin before and after
+        valid = valid | ((d_prev < hold_radius) & (d_curr < hold_radius))
+    return valid.expand(shape[:-1])
 
 
 def _gather_targets(targets: torch.Tensor, assigned: torch.Tensor) -> torch.Tensor:
@@ -149,6 +180,9 @@ def labels_from_tensordict(
     theta_threshold: float,
     drift_correction: bool = True,
     decision_period: float = DEFAULT_DECISION_PERIOD,
+    hold: bool = False,
+    hold_threshold: float = DEFAULT_HOLD_THRESHOLD,
+    ring_radius: float = DEFAULT_RING_RADIUS,
 ) -> torch.Tensor:
     """Labels of Algorithm 1 from a collected TensorDict of any batch shape.
 
@@ -163,12 +197,22 @@ def labels_from_tensordict(
         drift_correction: eq31/eq32 on the displacement through the water,
             ``Δp − current·decision_period`` (default); False gives the paper's raw ``Δp``.
         decision_period: seconds per step (``env.cfg.decision_period``); used with the correction.
+        hold: beyond the paper: also valid when the agent is within ``hold_threshold`` of its
+            target before and after the step, in the world's normalised distance
+            ``distance / ring_radius`` (its ``normalized_distance``), computed from the
+            positions above against the target assigned before the step, at both times.
+        hold_threshold: the holding margin as a fraction of the ring radius (0.08, the
+            evaluation's tracking threshold); used with ``hold``.
+        ring_radius: metres per ring radius (``env.cfg.ring_radius``); used with ``hold``.
 
     Returns:
         bool tensor ``td.batch_size + (N,)``.
     """
-    if not isinstance(drift_correction, bool):
-        raise ValueError(f"drift_correction must be True or False, got {drift_correction!r}")
+    _check_flag("drift_correction", drift_correction)
+    _check_flag("hold", hold)
+    if hold:
+        _check_positive("hold_threshold", hold_threshold, "a fraction of the ring radius, e.g. 0.08")
+        _check_positive("ring_radius", ring_radius, "metres, env.cfg.ring_radius")
     needed = (POSITION_KEY, NEXT_POSITION_KEY, ASSIGNED_KEY, TARGETS_KEY, NEXT_TARGETS_KEY)
     if drift_correction:
         needed = (*needed, CURRENT_KEY)
@@ -193,6 +237,7 @@ def labels_from_tensordict(
         theta_threshold,
         current=td.get(CURRENT_KEY) if drift_correction else None,
         decision_period=decision_period if drift_correction else None,
+        hold_radius=hold_threshold * ring_radius if hold else None,
     )
 
 
@@ -232,6 +277,10 @@ class QualityLabeller:
     eq31/eq32 is measured through the water, net of the current's drift over
     ``decision_period`` seconds (pass ``env.cfg.decision_period``); a current of up to ~0.5 m/s
     drifts an AUV 4 m per 8 s decision, more than ``eps_min``.
+
+    ``hold=True`` (beyond the paper, default off) also labels valid an agent-step that starts and
+    ends within ``hold_threshold`` (0.08) of the ring radius of its target (pass
+    ``env.cfg.ring_radius``), so source 1 also shows holding station, not only approaching.
     """
 
     eps_min: float = 2.0
@@ -239,19 +288,31 @@ class QualityLabeller:
     min_ratio: float = 1.0 / 3.0
     drift_correction: bool = True
     decision_period: float = DEFAULT_DECISION_PERIOD
+    hold: bool = False
+    hold_threshold: float = DEFAULT_HOLD_THRESHOLD
+    ring_radius: float = DEFAULT_RING_RADIUS
 
     def __post_init__(self) -> None:
         _check_params(self.eps_min, self.theta_threshold)
         _check_ratio(self.min_ratio)
-        if not isinstance(self.drift_correction, bool):
-            raise ValueError(f"drift_correction must be True or False, got {self.drift_correction!r}")
+        _check_flag("drift_correction", self.drift_correction)
         _check_period(self.decision_period)
+        _check_flag("hold", self.hold)
+        _check_positive("hold_threshold", self.hold_threshold, "a fraction of the ring radius, e.g. 0.08")
+        _check_positive("ring_radius", self.ring_radius, "metres, env.cfg.ring_radius")
 
     def __call__(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Writes ``("agents","quality_label")`` ``[*B, N]`` and ``"harvest"`` ``[*B]`` into
         ``td`` (in place) and returns ``(labels, harvest)``."""
         labels = labels_from_tensordict(
-            td, self.eps_min, self.theta_threshold, self.drift_correction, self.decision_period
+            td,
+            self.eps_min,
+            self.theta_threshold,
+            self.drift_correction,
+            self.decision_period,
+            hold=self.hold,
+            hold_threshold=self.hold_threshold,
+            ring_radius=self.ring_radius,
         )
         harvest = harvest_mask(labels, self.min_ratio)
         td.set(LABEL_KEY, labels)

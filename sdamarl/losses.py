@@ -25,10 +25,17 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from sdamarl.diagnostics import q_prefers_share
 from sdamarl.diffusion import SAMPLERS, DiffusionActor, DiffusionPolicy
 from sdamarl.networks import ACTION_KEY, OBS_KEY, q_values
 
-__all__ = ["BCRegularisedActorLoss", "DiffusionActorLoss", "DiffusionCandidates", "TwinQLoss"]
+__all__ = [
+    "BC_TARGETS",
+    "BCRegularisedActorLoss",
+    "DiffusionActorLoss",
+    "DiffusionCandidates",
+    "TwinQLoss",
+]
 
 Candidates = Callable[[Tensor], Tensor]  # next obs [*B, N, O] -> joint actions [K, *B, N, A]
 
@@ -404,16 +411,56 @@ class TwinQLoss(LossModule):
         )
 
 
+BC_TARGETS = ("diffusion", "stored", "mixed")
+Q_HEADS = ("first", "min", "mean")
+
+
 class BCRegularisedActorLoss(LossModule):
-    r"""DDPG actor loss with a diffusion behaviour-cloning term (paper contribution 3).
+    r"""DDPG actor loss with a behaviour-cloning term (paper contribution 3), optionally Q-filtered.
 
     .. math::
-        \mathcal{L} = -\mathbb{E}[Q(s, \pi(s))] + \lambda\,\mathbb{E}\|\pi(s) - a_{diff}(s)\|^2
+        \mathcal{L} = -\mathbb{E}[Q(s, \pi(s))]
+        + \lambda\,\frac{\sum_{b,k} w_b\, m_{bk}\, \|\pi_k(s_b) - a^{tgt}_{bk}\|^2}
+        {\sum_{b,k} w_b},
+        \qquad m_{bk} = h_{bk}\, \mathbb{1}\big[Q_k(s_b, a^{tgt}_b) > Q_k(s_b, \pi(s_b))\big]
 
-    Q is the first critic head (``q_head="first"``, default), or ``"min"`` / ``"mean"`` of the
-    twins. ‖·‖² sums over action dims, 𝔼 averages over samples and agents. a_diff is sampled from
-    ``diffusion_policy`` (the EMA policy, or any callable obs → action) without gradient; the
-    critic is used detached. ``bc_coef=0`` is the plain MADDPG actor loss.
+    over samples b and agents k ("rows"); the indicator is 1 unless ``q_filter``, h_bk is 1
+    unless ``bc_target="stored"`` (below). With the defaults this is the paper's
+    −𝔼 Q(s, π(s)) + λ 𝔼‖π(s) − a_diff(s)‖². Q is the first critic head (``q_head="first"``,
+    default), or ``"min"`` / ``"mean"`` of the twins; ‖·‖² sums over action dims; w_b is the
+    prioritised-replay weight (1 when absent). The critic is used detached; the target carries no
+    gradient. ``bc_coef=0`` (λ = 0) is the plain MADDPG actor loss and samples nothing.
+
+    - **Target** a^tgt (``bc_target``): ``"diffusion"`` (default, the paper): a_diff(s) sampled
+      without gradient from ``diffusion_policy`` (the EMA policy, or any callable obs → action);
+      h ≡ 1. ``"stored"``: the replay action ``("agents", "action")`` of the batch, on rows with
+      ``source == 1`` only (the harvested steps, "using high-quality replay actions", abstract):
+      h_bk = 1[source_b = 1], source-0 rows get no BC term and nothing is sampled. ``"mixed"``:
+      the stored action on source-1 rows, a_diff on source-0 rows; h ≡ 1. The stored targets are
+      beyond the paper's eq.
+    - **Q-filter** (``q_filter=True``, f = 1; Nair et al. 2018, "Overcoming Exploration in RL with
+      Demonstrations", beyond the paper): clone only where the critic prefers the target,
+      Q_k(s, a^tgt) > Q_k(s, π(s)), per sample and agent, with the same head as the Q term and
+      both joint actions (all agents' targets against all agents' π) in one extra critic forward
+      under ``no_grad``. A rejected row gets exactly zero BC gradient; an accepted row gets the
+      unfiltered gradient: the mean divides by **all** rows (Σ w over samples × agents), not by the
+      accepted ones, so λ is not rescaled by the share accepted. Under prioritised replay the
+      mask multiplies each row's weight.
+
+    Outputs: ``loss_q``, ``loss_bc_reg`` (= λ·``bc_mse``), ``q_mean`` and ``bc_mse``: the masked
+    mean above (with a mask it is *not* the distance to the target on the active rows; see
+    ``target_mse``). With ``diagnostics=True`` and λ > 0 (absent when λ = 0), detached extras
+    (unweighted means; one extra critic forward unless ``q_filter``, no random draws); the
+    conditional ones are NaN when no row has a target (``"stored"`` on a batch without source 1):
+
+    - ``q_prefers_target``: share of rows with a target where Q(s, a^tgt) > Q(s, π(s));
+    - ``bc_share``: share of all rows that get BC gradient (m_bk = 1);
+    - ``target_mse``: mean ‖π(s) − a^tgt‖² over rows with a target, before the filter;
+    - ``action_norm`` / ``target_action_norm``: mean ‖π(s)‖ over all rows / ‖a^tgt‖ over rows
+      with a target.
+
+    Toggle ``loss.diagnostics`` between calls to compute them every k-th update; training is
+    unchanged by it (same outputs, same draws from ``generator`` or the global RNG).
 
     Example:
         >>> from sdamarl.networks import make_ddpg_actor, make_twin_critic
@@ -424,6 +471,14 @@ class BCRegularisedActorLoss(LossModule):
         >>> td = TensorDict({("agents", "observation"): torch.randn(6, 2, 4)}, [6])
         >>> out = loss(td)
         >>> (out["loss_q"] + out["loss_bc_reg"]).backward()
+        >>> stored = BCRegularisedActorLoss(make_ddpg_actor(2, 4, hidden=8),
+        ...     make_twin_critic(2, 4, hidden=8), bc_target="stored", q_filter=True, diagnostics=True)
+        >>> td = TensorDict({("agents", "observation"): torch.randn(6, 2, 4),
+        ...                  ("agents", "action"): torch.rand(6, 2, 3) * 2 - 1,
+        ...                  "source": torch.tensor([0, 1, 1, 0, 0, 1])}, [6])
+        >>> out = stored(td)
+        >>> 0 <= float(out["bc_share"]) <= 0.5
+        True
     """
 
     @dataclass
@@ -432,10 +487,16 @@ class BCRegularisedActorLoss(LossModule):
 
         Attributes:
             observation: per-agent observation ``[*B, N, O]``.
+            action: stored replay action ``[*B, N, A]`` (the target of ``bc_target="stored"`` /
+                ``"mixed"``; not read with ``"diffusion"``).
+            source: replay source ``[*B]`` (or ``[*B, 1]``), 1 = harvested (``sdamarl.replay``
+                ``SOURCE_KEY``); read with ``"stored"`` / ``"mixed"``.
             priority_weight: importance weight ``[*B]`` of a prioritised draw (used when present).
         """
 
         observation: NestedKey = OBS_KEY
+        action: NestedKey = ACTION_KEY
+        source: NestedKey = "source"
         priority_weight: NestedKey = "priority_weight"
 
     tensor_keys: _AcceptedKeys
@@ -456,21 +517,33 @@ class BCRegularisedActorLoss(LossModule):
         q_head: str = "first",
         diffusion_sampler: str = "ddpm",
         diffusion_steps: int | None = None,
+        bc_target: str = "diffusion",
+        q_filter: bool = False,
+        diagnostics: bool = False,
         generator: torch.Generator | None = None,
     ) -> None:
         self._in_keys = None
         super().__init__()
         self.bc_coef = _check_coef("bc_coef", bc_coef)
-        if q_head not in ("first", "min", "mean"):
+        if q_head not in Q_HEADS:
             raise ValueError(f"q_head must be 'first', 'min' or 'mean', got {q_head!r}")
         if diffusion_sampler not in SAMPLERS:
             raise ValueError(f"unknown diffusion_sampler {diffusion_sampler!r}; allowed: {SAMPLERS}")
-        if self.bc_coef > 0 and diffusion_policy is None:
-            raise ValueError(f"bc_coef={bc_coef} > 0 needs a diffusion_policy")
+        if bc_target not in BC_TARGETS:
+            raise ValueError(f"bc_target must be one of {BC_TARGETS}, got {bc_target!r}")
+        for name, flag in (("q_filter", q_filter), ("diagnostics", diagnostics)):
+            if not isinstance(flag, bool):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
+        if self.bc_coef > 0 and diffusion_policy is None and bc_target != "stored":
+            raise ValueError(
+                f"bc_coef={bc_coef} > 0 needs a diffusion_policy with bc_target={bc_target!r} "
+                "(only 'stored' needs none)"
+            )
         if isinstance(diffusion_policy, DiffusionActor):
             diffusion_policy = diffusion_policy.module
         self.q_head, self.generator = q_head, generator
         self.diffusion_sampler, self.diffusion_steps = diffusion_sampler, diffusion_steps
+        self.bc_target, self.q_filter, self.diagnostics = bc_target, q_filter, diagnostics
         self.__dict__["_diffusion"] = diffusion_policy  # not registered: EMA model stays outside
         self.convert_to_functional(actor_network, "actor_network")
         self.convert_to_functional(qvalue_network, "qvalue_network")
@@ -481,12 +554,15 @@ class BCRegularisedActorLoss(LossModule):
     @property
     def in_keys(self) -> list[NestedKey]:
         if self._in_keys is None:
-            self._in_keys = [self.tensor_keys.observation]
+            k = self.tensor_keys
+            stored = [k.action, k.source] if self.bc_target != "diffusion" else []
+            self._in_keys = [k.observation, *stored]
         return self._in_keys
 
     @property
     def out_keys(self) -> list[str]:
-        return ["loss_q", "loss_bc_reg", "q_mean", "bc_mse"]
+        diag = list(DIAGNOSTIC_KEYS) if self.diagnostics and self.bc_coef > 0 else []
+        return ["loss_q", "loss_bc_reg", "q_mean", "bc_mse", *diag]
 
     @torch.no_grad()
     def _diffusion_action(self, obs: Tensor) -> Tensor:
@@ -494,6 +570,29 @@ class BCRegularisedActorLoss(LossModule):
         if isinstance(diff, DiffusionPolicy):
             return _sample_actions(diff, obs, self.diffusion_sampler, self.diffusion_steps, self.generator)
         return diff(obs)
+
+    def _head(self, q2: Tensor) -> Tensor:
+        if self.q_head == "first":
+            return q2[..., 0]
+        return q2.min(-1).values if self.q_head == "min" else q2.mean(-1)
+
+    def _target(self, tensordict: TensorDictBase, obs: Tensor, a: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(a_tgt [*B, N, A], has_target [*B, 1] bool or None = every row)``."""
+        if self.bc_target == "diffusion":
+            return self._diffusion_action(obs), None
+        k = self.tensor_keys
+        missing = [key for key in (k.action, k.source) if tensordict.get(key, None) is None]
+        if missing:
+            raise KeyError(f"bc_target={self.bc_target!r} reads {missing} from the batch; it has none")
+        stored = tensordict.get(k.action).detach()
+        if stored.shape != a.shape:
+            raise ValueError(
+                f"stored action {k.action} has shape {tuple(stored.shape)}, the actor's {tuple(a.shape)}"
+            )
+        src1 = tensordict.get(k.source).reshape(*obs.shape[:-2], -1)[..., :1] == 1  # [*B, 1]
+        if self.bc_target == "stored":
+            return stored, src1
+        return torch.where(src1.unsqueeze(-1), stored, self._diffusion_action(obs)), None  # mixed
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         obs = tensordict.get(self.tensor_keys.observation)
@@ -503,13 +602,25 @@ class BCRegularisedActorLoss(LossModule):
             a = actor(td).get(actor.out_keys[0])
         with self.qvalue_network_params.detach().to_module(self.qvalue_network):
             q2 = q_values(self.qvalue_network, obs, a)
-        q = {"first": lambda: q2[..., 0], "min": lambda: q2.min(-1).values, "mean": lambda: q2.mean(-1)}[
-            self.q_head
-        ]()
+        q = self._head(q2)
         weight = self._maybe_get_priority_weight(tensordict)
         loss_q = -_weighted_mean(q, weight)
+        diag: dict[str, Tensor] = {}
         if self.bc_coef > 0:
-            bc_mse = _weighted_mean((a - self._diffusion_action(obs)).pow(2).sum(-1), weight)
+            target, has = self._target(tensordict, obs, a)
+            sq = (a - target).pow(2).sum(-1)  # [*B, N]
+            q_tgt = prefers = None
+            if self.q_filter or self.diagnostics:  # one extra critic forward, no gradient
+                with torch.no_grad(), self.qvalue_network_params.detach().to_module(self.qvalue_network):
+                    q_tgt = self._head(q_values(self.qvalue_network, obs, target))
+                prefers = q_tgt > q.detach()
+            mask = has
+            if self.q_filter:
+                mask = prefers if mask is None else mask & prefers
+            # a row outside the mask contributes exactly 0 (and 0 gradient); the mean is over all rows
+            bc_mse = _weighted_mean(sq if mask is None else torch.where(mask, sq, 0.0), weight)
+            if self.diagnostics:
+                diag = _bc_diagnostics(a, target, sq, q_tgt, q.detach(), has, mask)
         else:
             bc_mse = obs.new_zeros(())
         return TensorDict(
@@ -518,6 +629,33 @@ class BCRegularisedActorLoss(LossModule):
                 "loss_bc_reg": self.bc_coef * bc_mse,
                 "q_mean": q.mean().detach(),
                 "bc_mse": bc_mse.detach(),
+                **diag,
             },
             batch_size=[],
         )
+
+
+DIAGNOSTIC_KEYS = ("q_prefers_target", "bc_share", "target_mse", "action_norm", "target_action_norm")
+
+
+@torch.no_grad()
+def _bc_diagnostics(
+    a: Tensor,
+    target: Tensor,
+    sq: Tensor,
+    q_tgt: Tensor,
+    q_pi: Tensor,
+    has: Tensor | None,
+    mask: Tensor | None,
+) -> dict[str, Tensor]:
+    """The detached extras of :class:`BCRegularisedActorLoss` (unweighted means over rows)."""
+    rows = torch.ones_like(sq, dtype=torch.bool) if has is None else has.expand_as(sq)
+    n = rows.sum().to(sq.dtype)  # 0 -> the conditional means are NaN (0 / 0)
+    active = rows if mask is None else mask.expand_as(sq)
+    return {
+        "q_prefers_target": q_prefers_share(q_tgt, q_pi, has),
+        "bc_share": active.to(sq.dtype).mean(),
+        "target_mse": torch.where(rows, sq, 0.0).sum() / n,
+        "action_norm": torch.linalg.vector_norm(a, dim=-1).mean(),
+        "target_action_norm": torch.where(rows, torch.linalg.vector_norm(target, dim=-1), 0.0).sum() / n,
+    }
