@@ -303,3 +303,202 @@ def test_bc_regularised_grads_only_reach_actor():
     assert all(p.grad is None for p in critic.parameters())
     assert all(p.grad is None for p in policy.parameters())
     assert out["bc_mse"] > 0
+
+
+# ---------------------------------------------------------------- BC variants (issue 18)
+class TableActor(nn.Module):
+    """π(s) = A: one free action per (sample, agent), so ∂L/∂A is the per-row gradient."""
+
+    def __init__(self, a: torch.Tensor) -> None:
+        super().__init__()
+        self.a = nn.Parameter(a.clone())
+
+    def forward(self, obs):
+        return self.a + 0.0 * obs[..., :1]
+
+
+def table_actor(a: torch.Tensor) -> TensorDictModule:
+    return TensorDictModule(TableActor(a), in_keys=[OBS], out_keys=[ACT])
+
+
+def _table_setup(seed=11):
+    g = _gen(seed)
+    a = torch.rand(B, N, A, generator=g) * 2 - 1
+    a_diff = torch.rand(B, N, A, generator=g) * 2 - 1
+    return a, a_diff, table_actor(a)
+
+
+def _bc_grad(loss, td):
+    out = loss(td)
+    (g,) = torch.autograd.grad(out["loss_bc_reg"], [loss.actor_network_params["module", "a"]])
+    return out, g
+
+
+@pytest.mark.parametrize("head", ["first", "min"])
+def test_q_filter_by_hand(head):
+    a, a_diff, actor = _table_setup()
+    td, lam = _batch(), 0.3
+    loss = BCRegularisedActorLoss(
+        actor, lin_critic(), lambda obs: a_diff, bc_coef=lam, q_head=head, q_filter=True, diagnostics=True
+    )
+    out, grad = _bc_grad(loss, td)
+    with torch.no_grad():
+        q_t, q_pi = LinQ()(td[OBS], a_diff), LinQ()(td[OBS], a)
+        if head == "first":
+            q_t, q_pi = q_t[..., 0], q_pi[..., 0]
+        else:
+            q_t, q_pi = q_t.min(-1).values, q_pi.min(-1).values
+        keep = q_t > q_pi  # [B, N]: the critic prefers the target
+    assert 0 < int(keep.sum()) < keep.numel()  # both kinds of rows in the batch
+    sq = ((a - a_diff) ** 2).sum(-1)
+    torch.testing.assert_close(out["bc_mse"], (sq * keep).sum() / (B * N))  # divided by all rows
+    torch.testing.assert_close(out["loss_bc_reg"], lam * (sq * keep).sum() / (B * N))
+    hand = 2 * lam * (a - a_diff) * keep.unsqueeze(-1) / (B * N)
+    torch.testing.assert_close(grad, hand)
+    assert torch.equal(grad[~keep], torch.zeros_like(grad[~keep]))  # exactly zero
+    # the accepted rows get the unfiltered loss's gradient, unscaled
+    _, grad_all = _bc_grad(BCRegularisedActorLoss(actor, lin_critic(), lambda obs: a_diff, bc_coef=lam), td)
+    torch.testing.assert_close(grad[keep], grad_all[keep])
+    torch.testing.assert_close(out["q_prefers_target"], keep.float().mean())
+    torch.testing.assert_close(out["bc_share"], keep.float().mean())
+    torch.testing.assert_close(out["target_mse"], sq.mean())  # before the filter
+    torch.testing.assert_close(out["action_norm"], a.norm(dim=-1).mean())
+    torch.testing.assert_close(out["target_action_norm"], a_diff.norm(dim=-1).mean())
+
+
+def test_q_filter_with_priority_weight():
+    a, a_diff, actor = _table_setup()
+    td = _batch()
+    w = torch.tensor([0.5, 2.0, 1.0, 0.25])
+    td["priority_weight"] = w
+    loss = BCRegularisedActorLoss(actor, lin_critic(), lambda obs: a_diff, bc_coef=0.5, q_filter=True)
+    out, grad = _bc_grad(loss, td)
+    with torch.no_grad():
+        keep = LinQ()(td[OBS], a_diff)[..., 0] > LinQ()(td[OBS], a)[..., 0]
+    wk = w[:, None] * keep  # the mask multiplies each row's weight; Σ w over all rows divides
+    sq = ((a - a_diff) ** 2).sum(-1)
+    torch.testing.assert_close(out["bc_mse"], (wk * sq).sum() / (N * w.sum()))
+    torch.testing.assert_close(grad, 2 * 0.5 * (a - a_diff) * wk.unsqueeze(-1) / (N * w.sum()))
+    torch.testing.assert_close(
+        out["loss_q"], -(w[:, None] * LinQ()(td[OBS], a)[..., 0]).sum() / (N * w.sum())
+    )
+
+
+def _never(obs):
+    raise AssertionError("the diffusion policy must not be sampled with bc_target='stored'")
+
+
+@pytest.mark.parametrize("source_shape", [(B,), (B, 1)])
+def test_stored_target_on_source_one_rows_only(source_shape):
+    a, _, actor = _table_setup()
+    td = _batch()
+    src = torch.tensor([0, 1, 1, 0])
+    td["source"] = src.reshape(source_shape)
+    # stored = A ± 0.2·w1/|w1|: Q_1 (= a·w1 + ...) prefers the stored action on the + rows only
+    sign = -torch.ones(B, N)
+    sign[1, 0] = sign[2, 1] = sign[0, 0] = 1.0  # (0, 0) is source 0: no BC term anyway
+    w1 = LinQ().w1.detach()
+    td[ACT] = a + 0.2 * sign.unsqueeze(-1) * w1 / w1.norm()
+    stored, lam = td[ACT], 0.7
+    loss = BCRegularisedActorLoss(
+        actor, lin_critic(), _never, bc_coef=lam, bc_target="stored", diagnostics=True
+    )
+    assert loss.in_keys == [OBS, ACT, "source"]
+    out, grad = _bc_grad(loss, td)
+    one = (src == 1).float()[:, None]  # [B, 1]
+    sq = ((a - stored) ** 2).sum(-1)
+    # rows 1, 2 by hand: Σ_k ||A_bk − a_stored_bk||², over all B·N rows
+    by_hand = (sq[1].sum() + sq[2].sum()) / (B * N)
+    torch.testing.assert_close(out["bc_mse"], by_hand)
+    torch.testing.assert_close(out["loss_bc_reg"], lam * by_hand)
+    torch.testing.assert_close(grad, 2 * lam * (a - stored) * one.unsqueeze(-1) / (B * N))
+    assert torch.equal(grad[src == 0], torch.zeros_like(grad[src == 0]))
+    torch.testing.assert_close(out["bc_share"], torch.tensor(0.5))
+    torch.testing.assert_close(out["target_mse"], (sq[1].sum() + sq[2].sum()) / (2 * N))
+    torch.testing.assert_close(out["q_prefers_target"], torch.tensor(0.5))  # (1, 0), (2, 1) of 4
+    # with the Q-filter: source 1 and preferred by the critic, i.e. rows (1, 0) and (2, 1)
+    filt = BCRegularisedActorLoss(actor, lin_critic(), None, bc_coef=lam, bc_target="stored", q_filter=True)
+    out, grad = _bc_grad(filt, td)
+    m = torch.zeros(B, N, dtype=torch.bool)
+    m[1, 0] = m[2, 1] = True
+    torch.testing.assert_close(out["bc_mse"], (sq * m).sum() / (B * N))
+    torch.testing.assert_close(grad, 2 * lam * (a - stored) * m.unsqueeze(-1) / (B * N))
+
+
+def test_stored_target_without_source_one_rows():
+    *_, actor = _table_setup()
+    td = _batch()
+    td["source"] = torch.zeros(B, dtype=torch.long)
+    loss = BCRegularisedActorLoss(actor, lin_critic(), None, bc_target="stored", diagnostics=True)
+    out, grad = _bc_grad(loss, td)
+    assert out["bc_mse"] == 0 and torch.equal(grad, torch.zeros_like(grad))
+    assert torch.isnan(out["q_prefers_target"]) and out["bc_share"] == 0  # no row has a target
+
+
+def test_mixed_target():
+    a, a_diff, actor = _table_setup()
+    td = _batch()
+    td["source"] = torch.tensor([1, 0, 0, 1])
+    loss = BCRegularisedActorLoss(actor, lin_critic(), lambda obs: a_diff, bc_coef=1.0, bc_target="mixed")
+    out, grad = _bc_grad(loss, td)
+    target = a_diff.clone()
+    target[[0, 3]] = td[ACT][[0, 3]]
+    torch.testing.assert_close(out["bc_mse"], ((a - target) ** 2).sum(-1).mean())
+    torch.testing.assert_close(grad, 2 * (a - target) / (B * N))
+
+
+def test_bc_variants_bad_args_and_keys():
+    actor = make_ddpg_actor(N, OD, hidden=8)
+    with pytest.raises(
+        ValueError, match=r"bc_target must be one of \('diffusion', 'stored', 'mixed'\), got 'ema'"
+    ):
+        BCRegularisedActorLoss(actor, lin_critic(), _never, bc_target="ema")
+    with pytest.raises(ValueError, match="q_filter must be True or False, got 1"):
+        BCRegularisedActorLoss(actor, lin_critic(), _never, q_filter=1)
+    with pytest.raises(ValueError, match="diagnostics must be True or False, got 'yes'"):
+        BCRegularisedActorLoss(actor, lin_critic(), _never, diagnostics="yes")
+    with pytest.raises(ValueError, match="needs a diffusion_policy with bc_target='mixed'"):
+        BCRegularisedActorLoss(actor, lin_critic(), None, bc_target="mixed")
+    loss = BCRegularisedActorLoss(actor, lin_critic(), None, bc_target="stored")
+    with pytest.raises(KeyError, match="reads \\['source'\\]"):
+        loss(_batch())
+
+
+def test_diagnostics_do_not_change_training():
+    """Same outputs, gradients and random draws with diagnostics on or off (and the default is
+    bit-identical to the paper's loss written out: −Q + λ‖π − a_diff‖²)."""
+    actor = make_ddpg_actor(N, OD, hidden=8)
+    critic = make_twin_critic(N, OD, hidden=8)
+    policy = make_diffusion_policy(N, OD, T=3, hidden=8, depth=2)
+    td = _batch()
+    td["priority_weight"] = torch.tensor([0.5, 2.0, 1.0, 0.25])
+    runs = []
+    for diagnostics in (False, True):
+        gen = _gen(4)
+        torch.manual_seed(0)
+        loss = BCRegularisedActorLoss(
+            actor, critic, policy, bc_coef=0.4, generator=gen, diagnostics=diagnostics
+        )
+        out = loss(td)
+        grads = torch.autograd.grad(out["loss_q"] + out["loss_bc_reg"], list(actor.parameters()))
+        runs.append((out, grads, torch.rand(2, generator=gen), torch.rand(2)))
+    (off, g_off, r_off, glob_off), (on, g_on, r_on, glob_on) = runs
+    assert set(on.keys()) - set(off.keys()) == {
+        "q_prefers_target",
+        "bc_share",
+        "target_mse",
+        "action_norm",
+        "target_action_norm",
+    }
+    for k in off.keys():
+        assert torch.equal(off[k], on[k]), k
+    assert all(torch.equal(x, y) for x, y in zip(g_off, g_on, strict=True))
+    assert torch.equal(r_off, r_on) and torch.equal(glob_off, glob_on)
+    with torch.no_grad():
+        a = actor(TensorDict({OBS: td[OBS]}, [B]))[ACT]
+        a_diff = policy.sample(td[OBS], generator=_gen(4))
+        w = td["priority_weight"][:, None]
+        bc = (w * ((a - a_diff) ** 2).sum(-1)).sum() / (N * w.sum())
+    assert torch.equal(off["bc_mse"], bc)
+    loss.bc_coef = 0.0  # no BC target: no diagnostics, nothing sampled
+    assert "q_prefers_target" not in loss(td).keys()
