@@ -414,3 +414,79 @@ def test_full_thrust_at_the_target_in_a_strong_current_is_valid():
     env, ro = _env_rollout("full")
     labels, harvest = QualityLabeller(decision_period=env.cfg.decision_period)(ro)
     assert labels.all() and harvest.all()
+
+
+# ---------------------------------------------------------------- holding (beyond the paper)
+def _hold(p_prev, p_curr, t_prev=ORIGIN, t_curr=None, hold_radius=160.0) -> tuple[bool, bool]:
+    """(Algorithm 1, with holding) labels of one agent; the margin 160 m = 0.08 x 2000 m."""
+    t_curr = t_prev if t_curr is None else t_curr
+    args = [torch.tensor([v], dtype=torch.float64) for v in (p_prev, p_curr, t_prev, t_curr)]
+    kw = {"eps_min": 1.0, "theta_threshold": THETA}
+    return bool(quality_labels(*args, **kw)[0]), bool(quality_labels(*args, hold_radius=hold_radius, **kw)[0])
+
+
+def test_hold_by_hand():
+    # target at the origin; the margin is 160 m
+    assert _hold([100.0, 0, 0], [100.0, 0, 0]) == (False, True)  # sits inside: no move, still valid
+    assert _hold([100.0, 0, 0], [0, 150.0, 0]) == (False, True)  # drifts away but stays inside
+    assert _hold([100.0, 0, 0], [90.0, 0, 0]) == (True, True)  # approaches inside: valid either way
+    assert _hold([150.0, 0, 0], [170.0, 0, 0]) == (False, False)  # leaves the margin
+    assert _hold([160.0, 0, 0], [160.0, 0, 0]) == (False, False)  # on the margin is not inside
+    # enters the margin only because the target came to it (200 -> 150 m): was not holding
+    assert _hold([200.0, 0, 0], [200.0, 0, 0], t_curr=[50.0, 0, 0]) == (False, False)
+    assert _hold([100.0, 0, 0], [100.0, 0, 0], hold_radius=80.0) == (False, False)
+    z = torch.zeros(1, 3)
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="hold_radius must be a finite number > 0"):
+            quality_labels(z, z, z, z, eps_min=1.0, theta_threshold=THETA, hold_radius=bad)
+
+
+def test_hold_on_a_tensordict():
+    # target 0 at +100 m x, target 1 at +300 m y; agent 0 sits 60 m from target 0 (302.7 m from
+    # target 1), agent 1 200 m from target 0; both assigned to target 0; neither moves
+    targets = torch.tensor([[[100.0, 0, 0], [0, 300.0, 0]]])
+    p = torch.tensor([[[40.0, 0, 0], [-100.0, 0, 0]]])
+    td = _td(p, p.clone(), targets, targets.clone(), torch.tensor([[0, 0]]))
+    kw = {"eps_min": 1.0, "theta_threshold": THETA}
+    assert labels_from_tensordict(td, **kw).tolist() == [[False, False]]  # Algorithm 1
+    assert labels_from_tensordict(td, **kw, hold=True).tolist() == [[True, False]]  # 60 < 160 m
+    assert labels_from_tensordict(td, **kw, hold=True, ring_radius=500.0).tolist() == [[False, False]]
+    assert labels_from_tensordict(td, **kw, hold=True, hold_threshold=0.11).tolist() == [[True, True]]
+    switched = td.clone()
+    switched["agents", "info", "assigned_target"] = torch.tensor([[1, 0]])  # agent 0 judged vs target 1
+    assert labels_from_tensordict(switched, **kw, hold=True).tolist() == [[False, False]]
+    labels, harvest = QualityLabeller(eps_min=1.0, hold=True, hold_threshold=0.11)(td)  # 220 m
+    assert labels.tolist() == [[True, True]] and harvest.tolist() == [True]
+    labels, harvest = QualityLabeller(eps_min=1.0, hold=True, ring_radius=500.0)(td)  # 40 m
+    assert labels.tolist() == [[False, False]] and harvest.tolist() == [False]
+    assert not QualityLabeller(eps_min=1.0)(td)[0].any()  # the default: Algorithm 1 exactly
+    for kwargs, name in [
+        ({"hold": 1}, "hold"),
+        ({"hold_threshold": 0.0}, "hold_threshold"),
+        ({"ring_radius": float("inf")}, "ring_radius"),
+    ]:
+        with pytest.raises(ValueError, match=f"{name} must be"):
+            QualityLabeller(**kwargs)
+    with pytest.raises(ValueError, match="hold_threshold must be a finite number > 0"):
+        labels_from_tensordict(td, **kw, hold=True, hold_threshold=-0.08)
+
+
+def test_hold_is_the_worlds_normalized_distance():
+    """``hold`` reads positions; on the world it is ``normalized_distance < threshold`` before and
+    after the step (2v1: one target, so the assignment never changes)."""
+    from envs import AUVTrackingEnv
+
+    env = AUVTrackingEnv(scenario="2v1", num_envs=8, seed=0, n_obstacles=0)
+    torch.manual_seed(0)
+    ro = env.rollout(10, break_when_any_done=False)
+    nd_prev = ro["agents", "info", "normalized_distance"][..., 0]
+    nd_next = ro["next", "agents", "info", "normalized_distance"][..., 0]
+    thr = 1.0  # the agents start on the ring (±jitter): some inside, some outside
+    world_hold = (nd_prev < thr) & (nd_next < thr)
+    assert 0 < int(world_hold.sum()) < world_hold.numel()
+    kw = {"decision_period": env.cfg.decision_period}
+    alg1 = QualityLabeller(**kw)(ro.clone())[0]
+    held = QualityLabeller(**kw, hold=True, hold_threshold=thr, ring_radius=env.cfg.ring_radius)(ro.clone())[
+        0
+    ]
+    assert torch.equal(held, alg1 | world_hold)
