@@ -44,8 +44,7 @@ from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
 from sdamarl.benchmark.runners import RUNNERS, print_report, run_cells
-from sdamarl.config import load_config
-from sdamarl.trainer import check_choices
+from sdamarl.config import check_choices, load_config
 
 HERE = Path(__file__).resolve().parent
 ACTIONS = ("all", "run", "report", "status", "publish")

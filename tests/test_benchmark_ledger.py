@@ -131,7 +131,7 @@ def test_a_registered_algorithm_without_a_group_gets_the_default_one(monkeypatch
         name, label = "iddpg_test", "IDDPG"
 
     class Plain(MADDPG):
-        name = "plain_test"
+        name, label = "plain_test", ""  # no label of its own (the base class's default)
 
     monkeypatch.setitem(ALGORITHMS, Labelled.name, Labelled)
     monkeypatch.setitem(ALGORITHMS, Plain.name, Plain)
@@ -141,6 +141,11 @@ def test_a_registered_algorithm_without_a_group_gets_the_default_one(monkeypatch
     cells = [c for c in plan_cells(cfg) if c.group == "iddpg_test"]
     assert len(cells) == 2 * 5 and all(c.algorithm == "iddpg_test" and c.overrides == () for c in cells)
     assert cfg.groups.matd3.label == "MATD3"  # a configured group keeps its own entry
+    # a real one: IDDPG has a module, a yaml and a recipe but no benchmark group
+    real = bench.configure(["preset=quick", "studies.main=[matd3,iddpg]"])
+    assert OmegaConf.to_container(real.groups.iddpg) == {"label": "IDDPG", "algorithm": "iddpg"}
+    iddpg = next(c for c in plan_cells(real) if c.group == "iddpg")
+    assert cell_command(iddpg, Path("x"), real, False)[1].endswith("recipes/iddpg.py")
     with pytest.raises(ValueError, match="unknown group 'nothing_registered'"):
         bench.configure(["preset=quick", "studies.main=[matd3,nothing_registered]"])
 
