@@ -5,7 +5,8 @@ network:
   eps_depth: 2
   share_eps: true        # one diffusion network for all AUVs (false: one per AUV, the paper)
 algo:
-  base: maddpg           # normal agents (Alg. 3 line 1): maddpg (one critic each) | matd3 (twin, delay)
+  base: maddpg           # normal agents (Alg. 3 line 1): maddpg (one critic each) | matd3 (twin, delay,
+                         #   smoothing) | twin (line 15 literally: twin critics + min target only)
   diffusion: true        # false: no diffusion agents (plain MADDPG = algo.base, bc weight 0)
   supervised: true       # false: diffusion agents learn from all transitions (no quality labels)
   harvest: diffusion     # source 1 from: diffusion (Alg. 2: the EMA diffusion policy acts) | behaviour
@@ -16,6 +17,9 @@ algo:
   target_noise_clip: null    # null: 0.5
   q_head: first          # DDPG actor's Q: first | min | mean
   bc_weight: 0.1         # λ of the DDPG actor's behaviour-cloning term
+  bc_target: diffusion   # BC toward: diffusion (a_diff of the EMA policy, the paper) | stored (the replay
+                         #   action on source-1 rows only) | mixed (stored on source 1, a_diff elsewhere)
+  bc_filter: false       # Q-filter (Nair et al. 2018): clone only where Q(s, a_target) > Q(s, pi(s))
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
   diffusion_steps: 5     # T
   schedule: vp           # vp | linear | cosine
@@ -28,6 +32,7 @@ algo:
   ema_decay: 0.995
   ema_interval: 5        # I_ema: updates between EMA steps
   ema_start: 200         # hard-copy the EMA net until this many diffusion updates; BC starts then
+  ema_horizon: null      # EMA time constant in diffusion updates (decay exp(-ema_interval / H)); null: ema_decay
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.trainer.register_loss
   critic_loss: twin_q
@@ -35,7 +40,9 @@ algo:
   diffusion_critic_loss: twin_q_max
 harvest:                 # Algorithm 2 (algo.harvest=diffusion): the EMA diffusion policy acts in its own worlds
   num_envs: 32           # worlds of the harvest rollouts
-  frames_per_batch: 256  # harvest frames per harvest round (count in collector.total_frames)
+  frames_per_batch: 256  # harvest frames per harvest round
+  in_budget: true        # harvest frames count in collector.total_frames (false: the budget counts the
+                         #   DDPG agents' steps only, as Alg. 3's t_total; the harvest comes on top)
   interval: 1            # a harvest round before every k-th behaviour batch (Alg. 3 line 6)
   sigma: 0.1             # exploration noise N(0, sigma) on the diffusion actions (Alg. 2 line 6)
   sampler: ddpm          # ddpm | ddim: how the acting diffusion policy samples
@@ -45,3 +52,9 @@ labels:                  # Algorithm 1 (eq30-eq34b) and the harvest rule of Algo
   theta_threshold_deg: 30.0
   min_ratio: 0.3333333333333333
   drift_correction: true # eq31/eq32 on the displacement through the water (net of the current's drift)
+  hold: false            # beyond the paper: a step within hold_threshold of the target before and after
+                         #   is valid too (Algorithm 1 alone never labels holding station)
+  hold_threshold: 0.08   # x ring radius (the tracking threshold)
+diagnostics:             # logged as diag/*: BC vs Q gradients, Q(a_diff) > Q(pi), EMA vs online, source-1 share
+  interval: 4            # every k-th behaviour batch, on a batch of its own (RNG preserved); 0: off
+  batch_size: 256

@@ -25,7 +25,7 @@ import os
 import pickle
 import random
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ __all__ = [
     "decode_state",
     "encode_state",
     "load_checkpoint",
+    "rng_preserved",
     "rng_state",
     "save_checkpoint",
     "seed_everything",
@@ -261,3 +262,17 @@ def rng_state() -> dict[str, Any]:
 
 def set_rng_state(state: Mapping[str, Any]) -> None:
     GlobalRNGState().load_state_dict(state)
+
+
+@contextlib.contextmanager
+def rng_preserved(*generators: torch.Generator) -> Iterator[None]:
+    """Run the block and put every RNG back as it was: the global ones (python, NumPy, torch CPU and
+    CUDA) and ``generators`` (e.g. a replay buffer's). What the block draws then leaves the rest
+    of a run bit-identical (the SDA-MARL diagnostics use it)."""
+    state, gens = rng_state(), [(g, g.get_state()) for g in generators]
+    try:
+        yield
+    finally:
+        set_rng_state(state)
+        for g, st in gens:
+            g.set_state(st)

@@ -163,7 +163,8 @@ class Run:
         """One round of Algorithm 3: the algorithm's extra rollouts (``before_batch``: SDA-MARL's
         harvest, line 6), one behaviour batch (lines 7-9), storage (``store``, line 10), the due
         updates (lines 12-23), the new weights to the collector, ``after_batch`` (exploration
-        annealing). The frame counter counts every interaction frame (behaviour and extra).
+        annealing). The frame counter counts every interaction frame (behaviour and extra), unless
+        the algorithm keeps its extra frames out of the budget (``extra_frames_in_budget``).
         Returns the batch, the algorithm's scalars and the updates' logs."""
         algo, rb, counters = self.algo, self.rb, self.counters
         extra, stats = algo.before_batch(counters, rb)
@@ -171,7 +172,8 @@ class Run:
         batch = self.collector.next()
         counters["behaviour_frames"] += self.c.frames_per_batch
         counters["batches"] += 1
-        counters["frames"] = counters["behaviour_frames"] + counters["extra_frames"]
+        extra_in_budget = counters["extra_frames"] if algo.extra_frames_in_budget else 0
+        counters["frames"] = counters["behaviour_frames"] + extra_in_budget
         stats.update(algo.store(batch, rb, counters))
         t = time.perf_counter()
         logs = [self.learner.update(self.sources) for _ in range(algo.updates_due(counters, rb))]

@@ -127,6 +127,8 @@ class Algorithm:
     on_policy: ClassVar[bool] = False
     #: what the frames of :meth:`before_batch` are called in the logs (``frames/<name>``)
     extra_frames_name: ClassVar[str] = "extra"
+    #: whether :meth:`before_batch`'s frames count in the frame budget (``collector.total_frames``)
+    extra_frames_in_budget: bool = True
 
     collection_policy: TensorDictModule
     eval_policy: TensorDictModule

@@ -36,7 +36,15 @@ from sdamarl.algorithms.base import (
 )
 from sdamarl.algorithms.maddpg import MULTIAGENT_KEYS
 from sdamarl.algorithms.registry import LOSS_KEYS, register_algorithm, register_loss, resolve_loss
+from sdamarl.checkpoint import rng_preserved
 from sdamarl.collect import TRANSITION_KEYS, ResumableCollector, expand_done, make_env
+from sdamarl.diagnostics import (
+    bc_q_gradient_stats,
+    ema_decay_for_horizon,
+    ema_online_distance,
+    ema_snapshot_weight,
+    source_share,
+)
 from sdamarl.diffusion import (
     SAMPLERS,
     SCHEDULES,
@@ -50,8 +58,15 @@ from sdamarl.diffusion import (
 from sdamarl.evaluation import batch_stats
 from sdamarl.labels import QualityLabeller
 from sdamarl.learner import Objective, UpdateStep, params
-from sdamarl.losses import BCRegularisedActorLoss, DiffusionActorLoss, DiffusionCandidates, TwinQLoss
-from sdamarl.networks import ACTION_KEY, critic_view
+from sdamarl.losses import (
+    BC_TARGETS,
+    DIAGNOSTIC_KEYS,
+    BCRegularisedActorLoss,
+    DiffusionActorLoss,
+    DiffusionCandidates,
+    TwinQLoss,
+)
+from sdamarl.networks import ACTION_KEY, OBS_KEY, critic_view
 from sdamarl.replay import SourceTaggedReplayBuffer
 
 __all__ = [
@@ -67,7 +82,7 @@ __all__ = [
 ]
 
 #: ``algo.base``: what the normal agents are (Algorithm 3 line 1 says MADDPG).
-BASES = ("maddpg", "matd3")
+BASES = ("maddpg", "matd3", "twin")
 #: ``algo.harvest``: who produces source 1 (Algorithm 2: the diffusion policy acting in the world).
 HARVEST_MODES = ("diffusion", "behaviour")
 
@@ -78,13 +93,15 @@ def base_settings(algo: DictConfig) -> dict[str, Any]:
     - ``maddpg`` (Algorithm 3 line 1): one centralised critic per agent, no target smoothing,
       the actor updated with every critic update;
     - ``matd3``: twin critics (clipped double-Q), target policy smoothing N(0, 0.2²) clipped at
-      ±0.5, the actor (and its target) updated every 2nd critic update (Fujimoto et al. 2018).
+      ±0.5, the actor (and its target) updated every 2nd critic update (Fujimoto et al. 2018);
+    - ``twin``: line 15 read literally ("(Eqs. 27, 29)"): twin critics and the min-over-critics
+      target of eq27/eq29, no target smoothing, no policy delay.
     """
     if algo.base not in BASES:
         raise ValueError(f"bad value for 'algo.base': {algo.base!r}; allowed: {list(BASES)}")
     matd3 = algo.base == "matd3"
     out = {
-        "num_q": 2 if matd3 else 1,
+        "num_q": 1 if algo.base == "maddpg" else 2,
         "policy_delay": 2 if matd3 else 1,
         "target_policy_noise": 0.2 if matd3 else 0.0,
         "target_noise_clip": 0.5,
@@ -182,15 +199,21 @@ def store_harvest(
     }
 
 
-def make_labeller(labels: DictConfig, decision_period: float = 8.0) -> QualityLabeller:
+def make_labeller(
+    labels: DictConfig, decision_period: float = 8.0, ring_radius: float = 2000.0
+) -> QualityLabeller:
     """Algorithm 1 / 2 settings from the ``labels`` config section (angle in degrees);
-    ``decision_period`` (s, the world's) converts the held current into its drift over a step."""
+    ``decision_period`` (s, the world's) converts the held current into its drift over a step;
+    ``ring_radius`` (m, the world's) scales ``labels.hold_threshold`` (beyond the paper)."""
     return QualityLabeller(
         labels.eps_min,
         math.radians(labels.theta_threshold_deg),
         labels.min_ratio,
         drift_correction=bool(labels.get("drift_correction", True)),
         decision_period=float(decision_period),
+        hold=bool(labels.get("hold", False)),
+        hold_threshold=float(labels.get("hold_threshold", 0.08)),
+        ring_radius=float(ring_radius),
     )
 
 
@@ -205,6 +228,8 @@ def _bc_actor_loss(algorithm: Any, a: DictConfig) -> LossModule:
         q_head=a.q_head,
         diffusion_sampler=a.bc_sampler,
         diffusion_steps=a.bc_steps,
+        bc_target=a.bc_target,
+        q_filter=bool(a.bc_filter),
     )
 
 
@@ -292,12 +317,19 @@ class SDAMARL(OffPolicyAlgorithm):
         "algo.bc_sampler": SAMPLERS,
         "harvest.sampler": SAMPLERS,
         "algo.q_head": ("first", "min", "mean"),
+        "algo.bc_target": BC_TARGETS,
     }
 
     @classmethod
     def check(cls, cfg: DictConfig) -> None:
         base_settings(cfg.algo)
         check_loss_names(cfg.algo)  # registered names (register_loss) or "module:factory"
+        h = cfg.algo.get("ema_horizon")
+        if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or h <= 0):
+            raise ValueError(f"bad value for 'algo.ema_horizon': {h!r}; allowed: null or a number > 0")
+        k = cfg.diagnostics.interval
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"bad value for 'diagnostics.interval': {k!r}; allowed: an int >= 0 (0: off)")
 
     def __init__(self, cfg: DictConfig, env: AUVTrackingEnv) -> None:
         super().__init__(cfg, env)
@@ -326,6 +358,10 @@ class SDAMARL(OffPolicyAlgorithm):
             self.d_critic = build_critic(cfg, env, num_q=2)
         self.add_exploration(self.actor)
         self.eval_policy = self.actor
+        self.extra_frames_in_budget = bool(cfg.harvest.in_budget)
+        # Alg. 3 lines 18-20: per-step EMA decay (algo.ema_horizon: a time constant in updates)
+        h = a.get("ema_horizon")
+        self.ema_decay = float(a.ema_decay) if h is None else ema_decay_for_horizon(h, int(a.ema_interval))
         self.diffusion_updates = 0
         self._rb: SourceTaggedReplayBuffer | None = None
 
@@ -388,7 +424,7 @@ class SDAMARL(OffPolicyAlgorithm):
             )
         self.labeller: QualityLabeller | None = None
         if self.diffusion and a.supervised:
-            self.labeller = make_labeller(cfg.labels, env.cfg.decision_period)
+            self.labeller = make_labeller(cfg.labels, env.cfg.decision_period, env.cfg.ring_radius)
 
     @staticmethod
     def _step(
@@ -423,7 +459,7 @@ class SDAMARL(OffPolicyAlgorithm):
         if self.diffusion_updates < a.ema_start:
             sync(self.ema_policy, self.policy)
         elif self.diffusion_updates % a.ema_interval == 0:
-            ema_update(self.ema_policy, self.policy, a.ema_decay)
+            ema_update(self.ema_policy, self.policy, self.ema_decay)
         self._switch_bc()
 
     def sources(self, rb: SourceTaggedReplayBuffer | None) -> dict[str, Callable[[], TensorDictBase]]:
@@ -457,6 +493,67 @@ class SDAMARL(OffPolicyAlgorithm):
         and the valid ones stored again as source 1)."""
         labeller = self.labeller if self.algo.harvest == "behaviour" else None
         return store_transitions(batch, rb, labeller)
+
+    def after_batch(self, counters: Mapping[str, int]) -> dict[str, float]:
+        """Exploration annealing; every ``diagnostics.interval``-th batch once updates run, the
+        diagnostics of :meth:`diagnose`."""
+        out = super().after_batch(counters)
+        k = int(self.cfg.diagnostics.interval)
+        rb = self._rb
+        if k and counters["batches"] % k == 0 and rb is not None and len(rb) >= self.algo.min_buffer:
+            out.update(self.diagnose())
+        return out
+
+    def diagnose(self) -> dict[str, float]:
+        """What costs SDA-MARL, measured on a batch of its own (``diagnostics.batch_size`` from the
+        replay, as the normal agents' batches are drawn), with every RNG put back afterwards
+        (:func:`~sdamarl.checkpoint.rng_preserved`): the run is bit-identical with or without them.
+
+        - ``diag/source1_share``: share of the normal agents' batch from source 1 (harvested);
+        - ``diag/grad_cos_bc_q``, ``diag/grad_ratio_bc_q``: cosine and norm ratio ‖g_BC‖ / ‖g_Q‖ of
+          the BC and −Q gradients on the DDPG actors' parameters
+          (:func:`~sdamarl.diagnostics.bc_q_gradient_stats`), with the loss's own target and filter
+          and λ = ``algo.bc_weight`` (1 when that is 0: a probe of the direction while the term
+          itself is off); ``diag/bc_on`` says whether it is on;
+        - ``diag/q_prefers_target``: share of (sample, agent) rows with Q(s, a_target) > Q(s, π(s));
+          ``diag/bc_share`` (rows that get BC gradient), ``diag/target_mse``,
+          ``diag/action_norm``, ``diag/target_action_norm``;
+        - ``diag/ema_online_distance`` against ``diag/online_resample_distance``: the EMA policy's
+          actions against the online one's under the same noise, and two draws of the online one;
+          ``diag/ema_snapshot_weight``: the weight the EMA still gives the copy taken at ``ema_start``.
+        """
+        rb, a = self._rb, self.algo
+        out: dict[str, float] = {"diag/bc_on": float(self.bc_on)}
+        with rng_preserved(rb.generator):
+            batch = rb.sample(int(self.cfg.diagnostics.batch_size))
+            out["diag/source1_share"] = source_share(batch).item()
+            loss = self.actor_loss
+            has_target = a.bc_target == "stored" or self.ema_policy is not None
+            if isinstance(loss, BCRegularisedActorLoss) and has_target:
+                coef, diag = loss.bc_coef, loss.diagnostics
+                loss.bc_coef, loss.diagnostics = float(a.bc_weight) or 1.0, True
+                try:
+                    terms = loss(batch)
+                    grads = bc_q_gradient_stats(
+                        terms["loss_q"],
+                        terms["loss_bc_reg"],
+                        params(loss, "actor_network"),
+                        retain_graph=False,
+                    )
+                finally:
+                    loss.bc_coef, loss.diagnostics = coef, diag
+                for key in (*grads, *DIAGNOSTIC_KEYS):
+                    value = grads[key] if key in grads else terms[key]
+                    out[f"diag/{key}"] = float(value)
+            if self.ema_policy is not None:
+                obs = batch.get(OBS_KEY)
+                dist = ema_online_distance(
+                    self.ema_policy, self.policy, obs, sampler=a.bc_sampler, steps=a.bc_steps
+                )
+                out.update({f"diag/{k}": v.item() for k, v in dist.items()})
+                steps = max(0, (self.diffusion_updates - int(a.ema_start)) // int(a.ema_interval))
+                out["diag/ema_snapshot_weight"] = ema_snapshot_weight(self.ema_decay, steps)
+        return out
 
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
