@@ -1,0 +1,26 @@
+# preset=diagnosis: the SDA-MARL factorial of docs/sdamarl_diagnosis.md (issue 18). 2v1 at 480 k
+# frames, 3 seeds; the default SDA-MARL, each variant alone (one switch each), MADDPG and MATD3 on
+# the same seeds, all at their recipe defaults (no arm is tuned). The best combination is added as
+# a group once the single switches are measured.
+#   python recipes/benchmark.py preset=diagnosis out_dir=runs/benchmark-diagnosis
+preset: diagnosis
+scenarios: [2v1]
+seeds: [0, 1, 2]
+total_frames: 480000
+evaluations: 8
+checkpoints: 4
+studies:
+  main: [sdamarl, sdamarl_no_bc, sdamarl_qfilter, sdamarl_stored, sdamarl_stored_qfilter,
+         sdamarl_ema_h100, sdamarl_twin, sdamarl_matd3_base, sdamarl_harvest_extra, sdamarl_hold,
+         maddpg, matd3]
+  diffusion_steps: []
+  ablation: []
+groups:
+  sdamarl_qfilter: {label: BC Q-filter, algorithm: sdamarl, overrides: [algo.bc_filter=true]}
+  sdamarl_stored: {label: BC to stored source-1 actions, algorithm: sdamarl, overrides: [algo.bc_target=stored]}
+  sdamarl_stored_qfilter: {label: stored + Q-filter, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.bc_filter=true]}
+  sdamarl_ema_h100: {label: EMA horizon 100, algorithm: sdamarl, overrides: [algo.ema_horizon=100.0]}
+  sdamarl_twin: {label: base twin (line 15), algorithm: sdamarl, overrides: [algo.base=twin]}
+  sdamarl_matd3_base: {label: base MATD3, algorithm: sdamarl, overrides: [algo.base=matd3]}
+  sdamarl_harvest_extra: {label: harvest beyond the budget, algorithm: sdamarl, overrides: [harvest.in_budget=false]}
+  sdamarl_hold: {label: labels accept holding, algorithm: sdamarl, overrides: [labels.hold=true]}
