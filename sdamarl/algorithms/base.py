@@ -68,8 +68,11 @@ def build_actor(cfg: DictConfig, env: AUVTrackingEnv) -> TensorDictModule:
     )
 
 
-def build_critic(cfg: DictConfig, env: AUVTrackingEnv, num_q: int = 1) -> TensorDictModule:
-    """Centralised critic(s) of the ``network`` section (the same for every algorithm)."""
+def build_critic(
+    cfg: DictConfig, env: AUVTrackingEnv, num_q: int = 1, centralised: bool = True
+) -> TensorDictModule:
+    """Critic(s) of the ``network`` section (the same for every algorithm): centralised
+    Q_i(o_1..o_N, a_1..a_N), or local Q_i(o_i, a_i) with ``centralised=False``."""
     net = cfg.network
     return make_critic(
         env.n_agents,
@@ -77,6 +80,7 @@ def build_critic(cfg: DictConfig, env: AUVTrackingEnv, num_q: int = 1) -> Tensor
         hidden=net.critic_hidden,
         depth=net.critic_depth,
         share_params=net.share_critic,
+        centralised=centralised,
         device=cfg.device,
         num_q=num_q,
     )

@@ -13,29 +13,19 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule
 
 from envs import AUVTrackingEnv
+from sdamarl.algorithms.base import build_critic
 from sdamarl.algorithms.maddpg import MADDPG
 from sdamarl.algorithms.registry import register_algorithm
-from sdamarl.networks import make_critic
 
 __all__ = ["IDDPG"]
 
 
 @register_algorithm
 class IDDPG(MADDPG):
-    """MADDPG whose critic is local: Q_i(o_i, a_i) (``make_critic(centralised=False)``)."""
+    """MADDPG whose critic is local: Q_i(o_i, a_i) (``build_critic(..., centralised=False)``)."""
 
     name = "iddpg"
     label = "IDDPG"
 
     def make_critic(self, cfg: DictConfig, env: AUVTrackingEnv) -> TensorDictModule:
-        net = cfg.network
-        return make_critic(
-            env.n_agents,
-            env.obs_dim,
-            hidden=net.critic_hidden,
-            depth=net.critic_depth,
-            share_params=net.share_critic,
-            centralised=False,
-            device=cfg.device,
-            num_q=1,
-        )
+        return build_critic(cfg, env, num_q=1, centralised=False)
