@@ -4,8 +4,9 @@
     python recipes/sdamarl.py algo.actor_loss=custom_loss_example:bc_min_q   # the same, by import path
 
 ``bc_min_q``: the DDPG actors maximise the smaller of MATD3's twin critics (plus the BC term).
-A factory takes the built algorithm (its ``actor``, ``critic``, ``ema_policy``, ``bc_weight``...)
-and the ``algo`` config section, and returns any TorchRL ``LossModule``.
+A factory takes the built algorithm (its ``actor``, ``critic``, ``ema_policy``...) and the ``algo``
+config section, and returns any TorchRL ``LossModule``; the algorithm switches a ``bc_coef`` it has
+to ``algo.bc_weight`` once the diffusion policy is trained (``algo.ema_start``).
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from sdamarl.losses import BCRegularisedActorLoss
 
 @register_loss("actor", "bc_min_q")
 def bc_min_q(algorithm, algo):
+    # bc_coef: the algorithm sets it (algo.bc_weight once algo.ema_start diffusion updates ran)
     return BCRegularisedActorLoss(
-        algorithm.actor, algorithm.critic, algorithm.ema_policy, bc_coef=algorithm.bc_weight, q_head="min"
+        algorithm.actor, algorithm.critic, algorithm.ema_policy, bc_coef=0.0, q_head="min"
     )
 
 

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 from omegaconf import OmegaConf
-from recipe_runs import ROOT, TINY
+from recipe_runs import ROOT, TINY, load_recipe
 
 from sdamarl.algorithms import ALGORITHMS, Algorithm, get_algorithm, register_algorithm
 from sdamarl.algorithms.base import COMMON_CHOICES
@@ -77,10 +77,7 @@ def test_load_run_refuses_a_saved_config_with_a_bad_choice(tmp_path, name, key):
 
 
 def test_bench_train_refuses_a_bad_choice():
-    spec = importlib.util.spec_from_file_location("recipe_bench_train", ROOT / "recipes" / "bench_train.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
+    mod = load_recipe("bench_train")
     with pytest.raises(ValueError, match=re.escape("bad value for 'algo.schedule'")):
         mod.Round("sdamarl", [*TINY, "algo.schedule=quadratic"])
     with pytest.raises(ValueError, match=re.escape("bad value for 'algo.loss_function'")):
@@ -96,3 +93,33 @@ def test_a_recipe_is_its_algorithm_box_and_one_line_of_wiring():
         code = [line for line in path.read_text().split('"""', 2)[2].splitlines() if line.strip()]
         assert f'configure, main = recipe("{path.stem}")' in " ".join(code), path.name
         assert len(code) <= 8, path.name
+
+
+def test_every_import_the_readme_and_the_docs_show_works():
+    """``from sdamarl... import ...`` / ``from envs import ...`` lines of README.md and docs/*.md."""
+    lines = set()
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for line in path.read_text().splitlines():
+            line = line.strip()
+            if re.match(r"^from (sdamarl|envs)(\.\w+)* import [\w, ]+$", line):
+                lines.add(line)
+    assert any("register_loss" in line for line in lines)
+    for line in sorted(lines):
+        exec(line, {})  # raises ImportError naming the module or the name
+
+
+def test_the_custom_loss_example_registers_a_loss_the_recipe_builds():
+    spec = importlib.util.spec_from_file_location(
+        "custom_loss_example", ROOT / "recipes" / "custom_loss_example.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)  # registers "bc_min_q"
+    cfg = configure("sdamarl", [*TINY, "algo.actor_loss=bc_min_q", "algo.base=matd3", "algo.bc_weight=0.2"])
+    from sdamarl.collect import make_env
+
+    algo = get_algorithm("sdamarl")(cfg, make_env(cfg.env, 2, seed=0))
+    assert algo.actor_loss.q_head == "min" and algo.actor_loss.bc_coef == 0.0
+    algo.diffusion_updates = cfg.algo.ema_start
+    algo._switch_bc()
+    assert algo.actor_loss.bc_coef == 0.2
