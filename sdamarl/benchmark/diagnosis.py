@@ -1,0 +1,161 @@
+"""The SDA-MARL factorial's table (``preset=diagnosis``, ``docs/sdamarl_diagnosis.md``): for each
+arm, every seed's score, mean ± SD, P(arm better than the default) with its interval, the updates
+made, the frames per second and the run-time diagnostics at the end of training.
+
+    summary = train_summary(cell_folder)          # last logged scalars -> <cell>/train.json
+    print(diagnosis_table(benchmark_folder, groups, "2v1"))
+
+A cell's scalars are its CSV logs (``logs/<run>/scalars/**.csv``); :func:`train_summary` keeps the
+end of each one in ``train.json`` (a few hundred bytes, kept in the results ledger), so the table
+also builds where the logs are gone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from sdamarl.benchmark.stats import mean_sd, probability_of_improvement
+
+__all__ = ["DIAGNOSTIC_COLUMNS", "TRAIN_FILE", "diagnosis_table", "group_labels", "train_summary"]
+
+TRAIN_FILE = "train.json"
+#: the scalars kept at the end of training: name in the logs → column title
+DIAGNOSTIC_COLUMNS: dict[str, str] = {
+    "diag/grad_cos_bc_q": "cos(g_BC, g_Q)",
+    "diag/grad_ratio_bc_q": "‖g_BC‖/‖g_Q‖",
+    "diag/q_prefers_target": "Q(a_tgt) > Q(π)",
+    "diag/ema_online_distance": "EMA–online",
+    "diag/online_resample_distance": "online–online",
+    "diag/source1_share": "source-1 share",
+    "harvest/tracking_accuracy": "harvest acc.",
+    "harvest/label_share": "label share",
+}
+#: how many of the last logged points a scalar's end value averages (one batch is noisy)
+LAST_POINTS = 5
+
+
+def _read_csv(path: Path) -> list[tuple[float, float]]:
+    with path.open() as f:
+        return [(float(row[0]), float(row[1])) for row in csv.reader(f) if len(row) >= 2]
+
+
+def train_summary(folder: str | Path, write: bool = True) -> dict[str, float]:
+    """The end of a run's logged scalars: ``updates`` and ``frames`` (the last point), the mean
+    ``frames_per_s`` over the run's last points and, for every :data:`DIAGNOSTIC_COLUMNS` scalar it
+    logged, the mean of its last :data:`LAST_POINTS` points. Read from ``train.json`` when the logs
+    are gone; written there (``write``) when read from the logs."""
+    folder = Path(folder)
+    saved = folder / TRAIN_FILE
+    logs = sorted((folder / "logs").glob("*/scalars"))
+    if not logs:
+        if saved.exists():
+            return json.loads(saved.read_text())
+        raise FileNotFoundError(f"{folder} has neither CSV logs (logs/*/scalars) nor {TRAIN_FILE}")
+    scalars = logs[-1]
+    out: dict[str, float] = {}
+    updates = _read_csv(scalars / "updates.csv")
+    out["frames"], out["updates"] = updates[-1]
+    for name in ("frames_per_s", *DIAGNOSTIC_COLUMNS):
+        path = scalars / f"{name}.csv"
+        if path.exists():
+            points = [v for _, v in _read_csv(path)[-LAST_POINTS:] if not math.isnan(v)]
+            out[name] = sum(points) / len(points) if points else math.nan
+    if write:
+        saved.write_text(json.dumps(out, indent=2))
+    return out
+
+
+def _score(folder: Path, metric: str) -> float:
+    metrics = json.loads((folder / "metrics.json").read_text())
+    return float(metrics["mean_last_3"][metric])
+
+
+def _fmt(x: float, digits: int = 2) -> str:
+    return "–" if x is None or math.isnan(x) else f"{x:.{digits}f}"
+
+
+def diagnosis_table(
+    root: str | Path,
+    groups: Sequence[str],
+    scenario: str = "2v1",
+    reference: str = "sdamarl",
+    metric: str = "tracking_accuracy",
+    labels: Mapping[str, str] | None = None,
+) -> str:
+    """A Markdown table of the finished cells of ``groups`` on ``scenario`` in the benchmark
+    folder ``root``: per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD, P(arm better
+    than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`), mean
+    updates, frames/s and the diagnostics at the end (means over seeds). Arms with no finished cell
+    are left out; seeds are matched by number."""
+    root = Path(root)
+    labels = dict(labels or {})
+    cells: dict[str, dict[int, Path]] = {}
+    for group in groups:
+        base = root / "cells" / group / scenario
+        done = {int(p.name[4:]): p for p in sorted(base.glob("seed*")) if (p / "metrics.json").exists()}
+        if done:
+            cells[group] = done
+    if reference not in cells:
+        raise ValueError(f"no finished cell of the reference group {reference!r} on {scenario} in {root}")
+    scores = {g: {s: _score(p, metric) for s, p in c.items()} for g, c in cells.items()}
+    train = {g: {s: train_summary(p) for s, p in c.items()} for g, c in cells.items()}
+    seeds = sorted({s for c in cells.values() for s in c})
+    head = [
+        "arm",
+        *(f"seed {s}" for s in seeds),
+        "mean ± SD",
+        f"P(better than {labels.get(reference, reference)})",
+    ]
+    head += ["updates", "frames/s", *DIAGNOSTIC_COLUMNS.values()]
+    rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for g in cells:
+        vals = [scores[g][s] for s in sorted(scores[g])]
+        m, sd = mean_sd(vals)
+        if g == reference:
+            p = "–"
+        else:
+            point, lo, hi = probability_of_improvement(
+                [[v] for v in vals], [[v] for v in scores[reference].values()]
+            )
+            p = f"{point:.2f} [{_fmt(lo)}, {_fmt(hi)}]"
+        per_seed = [f"{100 * scores[g][s]:.1f}" if s in scores[g] else "–" for s in seeds]
+
+        def avg(key: str, g: str = g) -> float:
+            xs = [t[key] for t in train[g].values() if key in t and not math.isnan(t[key])]
+            return sum(xs) / len(xs) if xs else math.nan
+
+        diag = [_fmt(avg(k)) for k in DIAGNOSTIC_COLUMNS]
+        row = [labels.get(g, g), *per_seed, f"{100 * m:.1f} ± {_fmt(100 * sd, 1)}", p]
+        row += [f"{avg('updates'):.0f}", f"{avg('frames_per_s'):.0f}", *diag]
+        rows.append("| " + " | ".join(row) + " |")
+    return "\n".join(rows)
+
+
+def group_labels(root: str | Path) -> dict[str, str]:
+    """``{group: label}`` of a benchmark folder's saved ``benchmark.yaml``."""
+    cfg: Any = OmegaConf.load(Path(root) / "benchmark.yaml")
+    return {g: str(spec.get("label", g)) for g, spec in cfg.groups.items()}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m sdamarl.benchmark.diagnosis <benchmark folder> [scenario]``: the table of the
+    folder's ``main`` study (``preset=diagnosis``), the default SDA-MARL as the reference."""
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args:
+        raise SystemExit("usage: python -m sdamarl.benchmark.diagnosis <benchmark folder> [scenario]")
+    root, scenario = Path(args[0]), (args[1] if len(args) > 1 else "2v1")
+    cfg: Any = OmegaConf.load(root / "benchmark.yaml")
+    print(diagnosis_table(root, list(cfg.studies.main), scenario, labels=group_labels(root)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""The factorial's table (sdamarl.benchmark.diagnosis) on a hand-made benchmark folder."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sdamarl.benchmark.diagnosis import diagnosis_table, train_summary
+
+
+def _rows(values: list[float]) -> str:
+    return "".join(f"{1024 * (i + 1)},{v}\n" for i, v in enumerate(values))
+
+
+def _cell(root: Path, group: str, seed: int, score: float, updates: int, cos: list[float]) -> Path:
+    folder = root / "cells" / group / "2v1" / f"seed{seed}"
+    scalars = folder / "logs" / f"seed{seed}" / "scalars"
+    (scalars / "diag").mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps({"mean_last_3": {"tracking_accuracy": score}}))
+    (scalars / "updates.csv").write_text(
+        "".join(f"{1024 * (i + 1)},{u}\n" for i, u in enumerate([0, updates]))
+    )
+    (scalars / "frames_per_s.csv").write_text("1024,500\n2048,600\n")
+    (scalars / "diag" / "grad_cos_bc_q.csv").write_text(
+        "".join(f"{1024 * (i + 1)},{c}\n" for i, c in enumerate(cos))
+    )
+    return folder
+
+
+def test_train_summary_keeps_the_end_of_the_logs_and_survives_their_loss(tmp_path):
+    folder = _cell(tmp_path, "sdamarl", 0, 0.5, 320, [0.9, -1.0, -0.5, 0.0, 0.5, -1.0, -0.5])
+    s = train_summary(folder)
+    assert s["updates"] == 320 and s["frames"] == 2048
+    assert s["diag/grad_cos_bc_q"] == pytest.approx((-0.5 + 0.0 + 0.5 - 1.0 - 0.5) / 5)  # the last 5 points
+    assert s["frames_per_s"] == pytest.approx(550)
+    assert "diag/q_prefers_target" not in s  # not logged, not invented
+    shutil.rmtree(folder / "logs")
+    assert train_summary(folder) == s  # from train.json
+    shutil.rmtree(tmp_path / "cells")
+    with pytest.raises(FileNotFoundError, match=r"train\.json"):
+        train_summary(folder)
+
+
+def test_the_table_gives_every_seed_the_spread_and_p_against_the_default(tmp_path):
+    for seed, (a, b) in enumerate([(0.10, 0.40), (0.20, 0.50), (0.30, 0.60)]):
+        _cell(tmp_path, "sdamarl", seed, a, 300, [-0.8])
+        _cell(tmp_path, "variant", seed, b, 400, [0.2])
+    _cell(tmp_path, "unfinished", 0, 0.9, 1, [0.0]).joinpath("metrics.json").unlink()
+    table = diagnosis_table(tmp_path, ["sdamarl", "variant", "unfinished"], labels={"variant": "V"})
+    lines = table.splitlines()
+    assert len(lines) == 4  # header, rule, two arms: the unfinished one is left out
+    ref, var = (line.split(" | ") for line in lines[2:])
+    assert ref[1:4] == ["10.0", "20.0", "30.0"] and ref[4] == "20.0 ± 10.0" and ref[5] == "–"
+    assert var[0] == "| V" and var[4] == "50.0 ± 10.0"
+    assert var[5] == "1.00 [1.00, 1.00]"  # every variant seed beats every default seed
+    assert var[6] == "400" and var[7] == "550" and var[8] == "0.20"
+    with pytest.raises(ValueError, match="reference group 'nope'"):
+        diagnosis_table(tmp_path, ["variant"], reference="nope")
