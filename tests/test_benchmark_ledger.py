@@ -191,8 +191,8 @@ def test_neutral_removes_machine_paths(tmp_path):
 def _fake_cell(root: Path, group: str = "maddpg", seed: int = 0, code: dict | None = None) -> Path:
     """A finished cell's run folder as the runner leaves it (checkpoint, logs and machine paths)."""
     folder = cell_folder(root, group, "2v1", seed)
-    (folder / "logs").mkdir(parents=True)
-    (folder / "logs" / "events.csv").write_text("x")
+    (folder / "logs" / f"seed{seed}" / "scalars").mkdir(parents=True)
+    (folder / "logs" / f"seed{seed}" / "scalars" / "updates.csv").write_text("200,4\n400,10\n")
     (folder / "checkpoint.pt").write_bytes(b"weights")
     curve = [
         {"frames": 200, "wall_s": 1.0, "tracking_accuracy": 0.1},
@@ -253,7 +253,9 @@ def test_publish_round_trip_keeps_the_small_files_and_no_machine_paths(tmp_path)
         "curve.json",
         "metrics.json",
         "robustness.json",
-    ]  # no checkpoint, logs
+        "train.json",
+    ]  # no checkpoint, no logs: their end is train.json
+    assert json.loads((target / "train.json").read_text())["updates"] == 10
     assert (ledger / "reference" / "2v1" / "metrics.json").exists() and (ledger / "benchmark.yaml").exists()
     for path in ledger.rglob("*"):
         if path.is_file():

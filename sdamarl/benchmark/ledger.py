@@ -7,6 +7,7 @@ report and a benchmark continues on another machine from what is committed.
         config.yaml                                       its resolved config, machine paths removed
         cell.json                                         status, wall time, frames, command, code
         phases.json                                       Fig. 7's episode (cells of ``phases`` only)
+        train.json                                        the end of its logged scalars (diagnosis.py)
     <ledger>/<preset>/reference/<scenario>/metrics.json   the expert and random reference rows
 
 Kilobytes per cell: never a checkpoint or a log. ``<ledger>`` is the config's ``ledger`` (the
@@ -33,6 +34,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from sdamarl.benchmark.cells import REPO, Cell, cell_state
+from sdamarl.benchmark.diagnosis import TRAIN_FILE, train_summary
 from sdamarl.benchmark.provenance import code_version
 from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
 
@@ -51,7 +53,7 @@ __all__ = [
 ]
 
 #: the files of a finished cell that the ledger keeps (those that exist)
-CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json")
+CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json", TRAIN_FILE)
 #: benchmark config keys that say where and how this machine runs, not what a cell is
 MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit")
 #: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
@@ -185,6 +187,10 @@ def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: 
     ph = cfg.get("phases")
     if ph and (cell.group, cell.scenario) == (ph.group, ph.scenario):
         phases_episode(folder)  # Fig. 7's episode, from the checkpoint the ledger does not keep
+    try:
+        train_summary(folder)  # the end of the logs the ledger does not keep
+    except (FileNotFoundError, ValueError):  # no CSV logs (logger.backend without csv), or unreadable
+        pass
     target = ledger_cell(ledger, cell.group, cell.scenario, cell.seed)
     if target.exists():  # a half-written cell of an interrupted publish
         shutil.rmtree(target)
