@@ -1,0 +1,152 @@
+preset: diagnosis
+scenarios:
+- 2v1
+seeds:
+- 0
+- 1
+- 2
+seeds_per_scenario: {}
+total_frames: 480000
+budgets: {}
+evaluations: 8
+checkpoints: 4
+overrides: []
+algorithm_overrides: {}
+study_scenarios:
+  diffusion_steps:
+  - 2v1
+  ablation:
+  - 4v2
+studies:
+  main:
+  - sdamarl
+  - sdamarl_no_bc
+  - sdamarl_qfilter
+  - sdamarl_stored
+  - sdamarl_stored_qfilter
+  - sdamarl_ema_h100
+  - sdamarl_twin
+  - sdamarl_matd3_base
+  - sdamarl_harvest_extra
+  - sdamarl_hold
+  - maddpg
+  - matd3
+  diffusion_steps: []
+  ablation: []
+groups:
+  sdamarl:
+    label: SDA-MARL
+    algorithm: sdamarl
+    params:
+      diffusion_steps: 5
+  dsbm:
+    label: DSBM
+    algorithm: dsbm
+  ma_a3c:
+    label: MA-A3C
+    algorithm: ma_a3c
+  mappo:
+    label: MAPPO
+    algorithm: mappo
+  masac:
+    label: MASAC
+    algorithm: masac
+  maac:
+    label: MAAC
+    algorithm: maac
+  matd3:
+    label: MATD3
+    algorithm: matd3
+  maddpg:
+    label: MADDPG
+    algorithm: maddpg
+  sdamarl_T10:
+    label: SDA-MARL T=10
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=10
+    params:
+      diffusion_steps: 10
+  sdamarl_T20:
+    label: SDA-MARL T=20
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=20
+    params:
+      diffusion_steps: 20
+  sdamarl_T50:
+    label: SDA-MARL T=50
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=50
+    params:
+      diffusion_steps: 50
+  sdamarl_no_diffusion:
+    label: w/o diffusion
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion=false
+  sdamarl_no_supervision:
+    label: w/o supervision
+    algorithm: sdamarl
+    overrides:
+    - algo.supervised=false
+  sdamarl_no_bc:
+    label: w/o BC term
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_weight=0.0
+  sdamarl_qfilter:
+    label: BC Q-filter
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_filter=true
+  sdamarl_stored:
+    label: BC to stored source-1 actions
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+  sdamarl_stored_qfilter:
+    label: stored + Q-filter
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.bc_filter=true
+  sdamarl_ema_h100:
+    label: EMA horizon 100
+    algorithm: sdamarl
+    overrides:
+    - algo.ema_horizon=100.0
+  sdamarl_twin:
+    label: base twin (line 15)
+    algorithm: sdamarl
+    overrides:
+    - algo.base=twin
+  sdamarl_matd3_base:
+    label: base MATD3
+    algorithm: sdamarl
+    overrides:
+    - algo.base=matd3
+  sdamarl_harvest_extra:
+    label: harvest beyond the budget
+    algorithm: sdamarl
+    overrides:
+    - harvest.in_budget=false
+  sdamarl_hold:
+    label: labels accept holding
+    algorithm: sdamarl
+    overrides:
+    - labels.hold=true
+robustness:
+  current:
+  - 0.0
+  - 0.5
+  - 1.0
+  - 2.0
+  - 3.0
+  sonar_noise:
+  - 2.0
+  episodes: 64
+phases:
+  group: sdamarl
+  scenario: 4v2
