@@ -7,7 +7,9 @@ over ``[num_envs, n_agents, ...]`` (the only Python loop runs over physics sub-s
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -22,8 +24,10 @@ from envs.sonar import SonarModel, alpha_beta_update
 
 #: Sonar feature scale: EM in dB is divided by this and clipped to [-2, 2] in the observation.
 _EM_SCALE_DB = 20.0
-#: World-state keys of the sonar tracker (``_sonar_contacts``).
-_TRACK_KEYS = ("trk_pos", "trk_vel", "trk_on", "trk_time")
+#: World-state keys of the sonar tracker (``_sonar_contacts``) and the last ping's detections.
+_TRACK_KEYS = ("trk_pos", "trk_vel", "trk_on", "trk_time", "detected")
+#: What ``render`` can return (VMAS's ``"human"`` window is not offered).
+RENDER_MODES = ("rgb_array",)
 
 
 class AUVTrackingEnv(EnvBase):
@@ -85,6 +89,7 @@ class AUVTrackingEnv(EnvBase):
         self._generator = torch.Generator(device=self.device)
         self._make_spec()
         self._state: dict[str, torch.Tensor] = {}
+        self._renderer = None  # envs.render.Renderer, built by the first render()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
@@ -150,6 +155,44 @@ class AUVTrackingEnv(EnvBase):
             shape=(b,),
             device=dev,
         )
+
+    # ------------------------------------------------------------------ rendering
+    def render(
+        self,
+        mode: str = "rgb_array",
+        env_index: int = 0,
+        agent_index_focus: int | None = None,
+        visualize_when_rgb: bool = False,
+    ) -> np.ndarray:
+        """An ``H x W x 3`` uint8 frame of world ``env_index`` (VMAS's ``render`` signature).
+
+        Top-down view with depth as colour, a side strip (x, depth), the current, obstacles,
+        tracking rings and sonar detections (:mod:`envs.render`). ``agent_index_focus=i`` centres a
+        zoomed view on AUV ``i``. Only ``mode="rgb_array"``; there is no window, so
+        ``visualize_when_rgb`` must be False. Reads the state only (no random draw).
+        """
+        if mode not in RENDER_MODES:
+            raise ValueError(f"mode={mode!r} is not supported: one of {list(RENDER_MODES)} (no window)")
+        if visualize_when_rgb:
+            raise ValueError("visualize_when_rgb=True is not supported: this world opens no window")
+        _check_index("env_index", env_index, self.num_envs)
+        if agent_index_focus is not None:
+            _check_index("agent_index_focus", agent_index_focus, self.n_agents, none=True)
+        if not self._state:
+            raise RuntimeError("render() called before reset(): there is no world to draw yet")
+        if self._renderer is None:
+            from envs.render import Renderer  # PIL is imported only by code that renders
+
+            self._renderer = Renderer(self)
+        return self._renderer.rgb(
+            int(env_index), None if agent_index_focus is None else int(agent_index_focus)
+        )
+
+    @property
+    def world(self) -> SimpleNamespace:
+        """``world.dt``: the physics step (s), as VMAS's ``env.world.dt``, which TorchRL's
+        multi-agent examples read to play evaluation videos at ``1 / dt`` frames per second."""
+        return SimpleNamespace(dt=self.cfg.dt)
 
     # ------------------------------------------------------------------ seeding / randomness
     def _set_seed(self, seed: int | None) -> None:
@@ -266,7 +309,7 @@ class AUVTrackingEnv(EnvBase):
             for key, new in fresh.items():
                 m = mask.view(-1, *([1] * (new.dim() - 1)))
                 self._state[key] = torch.where(m, new, self._state[key])
-        kept = {k: self._state[k] for k in _TRACK_KEYS}
+        kept = {k: self._state[k] for k in _TRACK_KEYS if k in self._state}
         out = self._observe(with_reward=False)
         if mask is not None:  # worlds not reset keep their tracks (their observation is kept too)
             for key, old in kept.items():
@@ -424,7 +467,7 @@ class AUVTrackingEnv(EnvBase):
         true_rel = st["tgt_pos"].unsqueeze(1) - pos.unsqueeze(2)  # [B, N, T, 3], by target index
         true_rng = torch.linalg.vector_norm(true_rel, dim=-1)  # [B, N, T]
         em_all = self.sonar.excess_margin(true_rng, self._generator)  # eq1, by target index
-        detected = em_all > 0
+        detected = st["detected"] = em_all > 0  # kept for render
         seen_rel, seen_relv = self._sonar_contacts(true_rel, detected)
         rel, relv = seen_rel.gather(2, idx3), seen_relv.gather(2, idx3)  # assigned target first
         em, det = em_all.gather(2, order), detected.gather(2, order)
@@ -520,6 +563,12 @@ class AUVTrackingEnv(EnvBase):
                 batch_size=(b, self.n_obstacles),
             )
         return TensorDict(out, batch_size=(b,), device=self.device)
+
+
+def _check_index(name: str, value: object, size: int, none: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 0 <= value < size:
+        allowed = f"an integer in [0, {size - 1}]" + (" or None" if none else "")
+        raise ValueError(f"{name}={value!r} is not allowed: {allowed}")
 
 
 def _gather_rows(rows: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
