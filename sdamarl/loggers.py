@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -113,6 +113,15 @@ class MultiLogger:
                     lg.log_scalar(key, value, step=step)
             except Exception as err:  # disk full, network, W&B: warn once, disable, go on
                 self._fail(name, "log_scalar", err)
+
+    def each(self, method: str, fn: Callable[[str, Any], None]) -> None:
+        """``fn(name, backend)`` on every active backend (e.g. :func:`sdamarl.video.log_video`); a
+        backend for which it raises is disabled as in :meth:`log` (``method`` names the call)."""
+        for name, lg in self.active.items():
+            try:
+                fn(name, lg)
+            except Exception as err:
+                self._fail(name, method, err)
 
     def log_hparams(self, cfg: Mapping[str, Any] | DictConfig) -> None:
         """The config, flattened (:func:`flat_hparams`), on every active backend."""

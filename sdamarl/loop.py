@@ -42,6 +42,7 @@ from sdamarl.trainer import (
     seed_everything,
     set_rng_state,
 )
+from sdamarl.video import EvalFilm
 
 __all__ = ["COMMON_CHOICES", "LAST_K", "RESUME_KEYS", "configure", "train"]
 
@@ -193,9 +194,11 @@ def train(cfg: DictConfig, algorithm: type[Algorithm], quiet: bool = False) -> d
                 counters["wall_s"] = wall0 + time.perf_counter() - t0
                 if frames >= counters["next_eval"] or frames >= c.total_frames:
                     counters["next_eval"] += cfg.eval.interval
-                    last_eval = evaluate(
-                        algo.eval_policy, eval_env, cfg.eval.seed, threshold=cfg.eval.threshold
-                    )
+                    film = EvalFilm.from_config(cfg.eval, eval_env, out)  # eval.video: sdamarl/video.py
+                    policy = algo.eval_policy if film is None else film.wrap(algo.eval_policy)
+                    last_eval = evaluate(policy, eval_env, cfg.eval.seed, threshold=cfg.eval.threshold)
+                    if film is not None:  # videos/eval_<frames>.mp4 and the loggers
+                        film.publish(logger, frames)
                     curve.append({"frames": frames, "wall_s": counters["wall_s"], **last_eval})
                     scalars.update({f"eval/{k}": v for k, v in last_eval.items()})
                 logger.log(scalars, frames)

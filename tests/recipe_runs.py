@@ -32,6 +32,7 @@ TINY = [
     "replay.source1_capacity=1000",
     "eval.episodes=2",
     "eval.interval=200",
+    "eval.video=false",  # tests/test_video.py films; the other recipe tests need no video
     "checkpoint.interval=200",
     "logger.backend=[csv]",
     "logger.progress=false",

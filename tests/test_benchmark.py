@@ -72,6 +72,8 @@ def test_cell_command_fresh_and_resumed(tmp_path):
         "algo.diffusion_steps=20",
     ):
         assert arg in fresh, arg
+    # no videos in benchmark cells, unless the benchmark's overrides (which come later) ask for them
+    assert fresh.index("eval.video=false") < fresh.index("algo.diffusion_steps=20")
     resumed = cell_command(cell, folder, cfg, resume=True)
     assert f"resume={folder}" in resumed
     assert not any(a.startswith(("seed=", "out_dir=", "algo.")) for a in resumed)  # its own config

@@ -99,6 +99,7 @@ def cell_command(cell: Cell, folder: Path, cfg: DictConfig, resume: bool) -> lis
         f"eval.interval={max(1, frames // int(cfg.evaluations))}",
         f"checkpoint.interval={max(1, frames // int(cfg.checkpoints))}",
         *threads,
+        "eval.video=false",  # no evaluation videos in benchmark cells (overrides may turn them on)
         *cell.overrides,
         *quiet,
     ]
