@@ -1,5 +1,5 @@
-"""The underwater world: a batched TorchRL multi-AUV tracking environment, gymnasium views and a
-scripted expert.
+"""The underwater world: a batched TorchRL multi-AUV tracking environment, gymnasium and PettingZoo
+views, its frames (``render``) and a scripted expert.
 
 Nothing here imports ``sdamarl``: any TorchRL code can use the world.
 """
@@ -9,6 +9,7 @@ from envs.auv_tracking import AUVTrackingEnv
 from envs.config import SCENARIOS, WorldConfig, build_world_config
 from envs.expert import PursuitExpert
 from envs.gym_vector import AUVTrackingGymEnv, AUVTrackingVectorEnv
+from envs.pettingzoo_view import AUVTrackingParallelEnv
 from envs.sonar import SonarModel
 
 __all__ = [
@@ -16,6 +17,7 @@ __all__ = [
     "SCENARIOS",
     "AUVTrackingEnv",
     "AUVTrackingGymEnv",
+    "AUVTrackingParallelEnv",
     "AUVTrackingVectorEnv",
     "PursuitExpert",
     "SonarModel",

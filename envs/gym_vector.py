@@ -25,6 +25,10 @@ from envs.auv_tracking import AUVTrackingEnv
 
 #: How the agents' rewards become the one reward of a world.
 REWARD_MODES: tuple[str, ...] = ("mean", "sum")
+#: Render modes of both views: ``render()`` returns ``H x W x 3`` uint8 frames (``envs.render``).
+RENDER_MODES: tuple[str, ...] = ("rgb_array",)
+#: Frames per second to play rendered frames at (one frame per decision).
+RENDER_FPS = 20
 #: Autoreset modes the vector view implements (gymnasium 1.x ``AutoresetMode`` values).
 AUTORESET_MODES: tuple[str, ...] = (AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value)
 
@@ -42,10 +46,17 @@ def _numpy(x: torch.Tensor) -> np.ndarray:
 class _View:
     """What both views share: the wrapped env, the reward reduction, tensor <-> numpy."""
 
-    def _setup(self, env: AUVTrackingEnv, reward_mode: str) -> None:
+    def _setup(self, env: AUVTrackingEnv, reward_mode: str, render_mode: str | None) -> None:
         if reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={reward_mode!r} is not allowed: one of {list(REWARD_MODES)}")
-        self.env, self.reward_mode = env, reward_mode
+        if render_mode not in (None, *RENDER_MODES):
+            raise ValueError(
+                f"render_mode={render_mode!r} is not supported: None or one of {list(RENDER_MODES)}"
+            )
+        self.env, self.reward_mode, self.render_mode = env, reward_mode, render_mode
+
+    def _frame(self, env_index: int) -> np.ndarray:
+        return self.env.render(mode="rgb_array", env_index=env_index)
 
     def _reward(self, td: TensorDictBase) -> torch.Tensor:
         r = td.get(("agents", "reward")).squeeze(-1)  # [B, N]
@@ -84,6 +95,7 @@ class AUVTrackingVectorEnv(_View, VectorEnv):
         scenario, n_agents, n_targets, device, seed, **world: as for :class:`AUVTrackingEnv`.
         num_envs: the number of worlds (sub-environments).
         reward_mode: ``"mean"`` (team mean over agents, default) or ``"sum"``.
+        render_mode: ``None`` or ``"rgb_array"``: ``render()`` returns one frame per world (a tuple).
         autoreset_mode: ``"NextStep"`` (gymnasium's default: the step after a world ends resets it,
             ignoring its action, reward 0) or ``"SameStep"`` (the ending step returns the reset
             observation; the last one is in ``info["final_obs"]``, its info in ``info["final_info"]``).
@@ -100,7 +112,11 @@ class AUVTrackingVectorEnv(_View, VectorEnv):
         (True, (4, 6))
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+        "render_modes": list(RENDER_MODES),
+        "render_fps": RENDER_FPS,
+    }
 
     def __init__(
         self,
@@ -110,6 +126,7 @@ class AUVTrackingVectorEnv(_View, VectorEnv):
         n_agents: int | None = None,
         n_targets: int | None = None,
         reward_mode: str = "mean",
+        render_mode: str | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         device: str | torch.device = "cpu",
         seed: int | None = None,
@@ -123,14 +140,13 @@ class AUVTrackingVectorEnv(_View, VectorEnv):
         env = AUVTrackingEnv(
             scenario, n_agents, n_targets, num_envs=num_envs, device=device, seed=seed, **world
         )
-        self._setup(env, reward_mode)
+        self._setup(env, reward_mode, render_mode)
         self.autoreset_mode = AutoresetMode(mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.num_envs = num_envs
         self.single_observation_space, self.single_action_space = _joint_spaces(env)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.render_mode = None
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._last: TensorDictBase | None = None
 
@@ -201,14 +217,25 @@ class AUVTrackingVectorEnv(_View, VectorEnv):
         self._last = out
         return self._obs(out), reward, terminated, truncated, info
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One ``H x W x 3`` uint8 frame per world (as ``SyncVectorEnv`` returns), ``None`` without
+        a render mode."""
+        if self.render_mode is None:
+            return None
+        if self._last is None:
+            raise ValueError("render() called before reset(); call reset() first")
+        return tuple(self._frame(i) for i in range(self.num_envs))
+
 
 class AUVTrackingGymEnv(_View, gym.Env):
     """A single world as a ``gymnasium.Env`` (joint spaces as in :class:`AUVTrackingVectorEnv`).
 
+    ``render_mode="rgb_array"``: ``render()`` returns the world's frame (``envs.render``).
+
     ``terminated`` is always false; ``truncated`` turns true at ``max_steps``; then call ``reset``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -217,14 +244,14 @@ class AUVTrackingGymEnv(_View, gym.Env):
         n_agents: int | None = None,
         n_targets: int | None = None,
         reward_mode: str = "mean",
+        render_mode: str | None = None,
         device: str | torch.device = "cpu",
         seed: int | None = None,
         **world,
     ):
         env = AUVTrackingEnv(scenario, n_agents, n_targets, num_envs=1, device=device, seed=seed, **world)
-        self._setup(env, reward_mode)
+        self._setup(env, reward_mode, render_mode)
         self.observation_space, self.action_space = _joint_spaces(env)
-        self.render_mode = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -240,3 +267,9 @@ class AUVTrackingGymEnv(_View, gym.Env):
         info = {k: v[0] for k, v in self._info(nxt).items()}
         reward = float(self._reward(nxt)[0])
         return self._obs(nxt)[0], reward, bool(nxt.get("terminated")[0]), bool(nxt.get("truncated")[0]), info
+
+    def render(self) -> np.ndarray | None:
+        """The world's ``H x W x 3`` uint8 frame (``render_mode="rgb_array"``), ``None`` without one."""
+        if self.render_mode is None:
+            return None
+        return self._frame(0)

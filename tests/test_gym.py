@@ -118,3 +118,40 @@ def test_vector_view_partial_reset_and_bad_input():
         AUVTrackingVectorEnv("2v1", autoreset_mode="Disabled")
     with pytest.raises(ValueError, match="seed=\\[1, 2\\] is not allowed"):
         envs.reset(seed=[1, 2])
+
+
+def test_single_world_view_renders_rgb_frames_and_passes_the_render_check():
+    env = AUVTrackingGymEnv("2v1", max_steps=5, seed=0, render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)  # with gymnasium's render check
+    # besides the unbounded Box: no spec to try other render modes with (not built by gymnasium.make)
+    others = [str(w.message) for w in caught if not any(s in str(w.message) for s in ("infinity", "spec"))]
+    assert not others, others
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+    assert np.array_equal(frame, env.env.render())  # the world's own frame
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == 20
+    assert AUVTrackingGymEnv("2v1", seed=0).render() is None  # no render mode, no frame
+
+
+def test_vector_view_renders_one_frame_per_world():
+    envs = AUVTrackingVectorEnv("2v1", num_envs=3, max_steps=5, seed=0, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="before reset"):
+        envs.render()
+    envs.reset(seed=0)
+    frames = envs.render()
+    assert isinstance(frames, tuple) and len(frames) == 3
+    assert all(f.shape == (480, 640, 3) and f.dtype == np.uint8 for f in frames)
+    assert np.array_equal(frames[2], envs.env.render(env_index=2)) and not np.array_equal(
+        frames[0], frames[2]
+    )
+
+
+@pytest.mark.parametrize("view", [AUVTrackingGymEnv, AUVTrackingVectorEnv])
+def test_views_refuse_unknown_render_modes(view):
+    with pytest.raises(
+        ValueError, match=r"render_mode='human' is not supported: None or one of \['rgb_array'\]"
+    ):
+        view("2v1", render_mode="human")
