@@ -5,17 +5,28 @@ TorchRL's multi-agent examples (``sota-implementations/multiagent/mappo_ippo.py`
 ``TransformedEnv(env, RewardSum(...))`` with a ``MultiAgentMLP`` policy and log ``value.mean().item()``
 of every ``("agents", "info", *)`` entry, the mean reward over agents and the episode reward at done
 steps. ``_log_training`` below does the same operations (written here, not copied).
+
+Their evaluation rolls out ``env_test`` with a callback that appends
+``env.render(mode="rgb_array", agent_index_focus=None)`` to ``env.frames`` after each step, stacks the
+frames of the first episode into a ``[1, T, 3, H, W]`` uint8 video and logs it
+(``logger.log_video``, or ``wandb.Video(vid, fps=1 / env_test.world.dt)``): ``_evaluation_video``
+below does the same.
 """
 
+import importlib.util
 import math
 
+import numpy as np
 import pytest
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import RewardSum, TransformedEnv
-from torchrl.modules import ProbabilisticActor, TanhDelta
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ProbabilisticActor, TanhDelta, TanhNormal
 from torchrl.modules.models.multiagent import MultiAgentMLP
+from torchrl.record.loggers import CSVLogger
 
 from envs import AUVTrackingEnv
 
@@ -100,3 +111,113 @@ def test_collector_with_reward_sum_and_multiagent_mlp_logs_every_info_entry(scen
         batches += 1
     collector.shutdown()
     assert batches == 3
+
+
+def _rendering_callback(env, td) -> None:
+    """The examples' ``rendering_callback``."""
+    env.frames.append(env.render(mode="rgb_array", agent_index_focus=None))
+
+
+def _evaluation_video(env_test, policy, max_steps: int) -> torch.Tensor:
+    """The examples' evaluation: a deterministic rollout filmed by the callback, the first episode's
+    frames stacked as ``log_evaluation`` does (``[1, T, 3, H, W]`` uint8)."""
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        env_test.frames = []
+        rollouts = env_test.rollout(
+            max_steps=max_steps,
+            policy=policy,
+            callback=_rendering_callback,
+            auto_cast_to_device=True,
+            break_when_any_done=False,
+        )
+    rollouts = list(rollouts.unbind(0))
+    for k, r in enumerate(rollouts):  # each world up to its first done
+        done = r.get(("next", "done")).sum(
+            tuple(range(r.batch_dims, r.get(("next", "done")).ndim)), dtype=torch.bool
+        )
+        rollouts[k] = r[: done.nonzero(as_tuple=True)[0][0] + 1]
+    frames = np.transpose(env_test.frames[: rollouts[0].batch_size[0]], (0, 3, 1, 2))
+    return torch.tensor(frames, dtype=torch.uint8).unsqueeze(0)
+
+
+def _mappo_policy(env) -> ProbabilisticActor:
+    """mappo_ippo.py's actor: a shared MultiAgentMLP, NormalParamExtractor, TanhNormal."""
+    torch.manual_seed(0)
+    net = nn.Sequential(
+        MultiAgentMLP(
+            n_agent_inputs=env.observation_spec["agents", "observation"].shape[-1],
+            n_agent_outputs=2 * env.full_action_spec_unbatched[env.action_key].shape[-1],
+            n_agents=env.n_agents,
+            centralised=False,
+            share_params=True,
+            depth=1,
+            num_cells=16,
+            activation_class=nn.Tanh,
+        ),
+        NormalParamExtractor(),
+    )
+    return ProbabilisticActor(
+        module=TensorDictModule(
+            net, in_keys=[("agents", "observation")], out_keys=[("agents", "loc"), ("agents", "scale")]
+        ),
+        spec=env.full_action_spec_unbatched,
+        in_keys=[("agents", "loc"), ("agents", "scale")],
+        out_keys=[env.action_key],
+        distribution_class=TanhNormal,
+        distribution_kwargs={
+            "low": env.full_action_spec_unbatched[env.action_key].space.low,
+            "high": env.full_action_spec_unbatched[env.action_key].space.high,
+        },
+        return_log_prob=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def evaluation_video():
+    steps = 6
+    env_test = AUVTrackingEnv(scenario="2v1", num_envs=2, seed=0, max_steps=steps)
+    return env_test, _evaluation_video(env_test, _mappo_policy(env_test), steps), steps
+
+
+def test_the_examples_evaluation_films_one_frame_per_step(evaluation_video):
+    env_test, vid, steps = evaluation_video
+    # TorchRL's rollout calls the callback after every step but the last
+    assert len(env_test.frames) == steps - 1
+    assert vid.shape == (1, steps - 1, 3, 480, 640) and vid.dtype == torch.uint8
+    assert all(not torch.equal(vid[0, k], vid[0, k + 1]) for k in range(steps - 2))  # the world moves
+    assert 1 / env_test.world.dt == pytest.approx(10.0)  # the W&B video's fps in the examples
+
+
+def test_the_examples_csv_logger_writes_the_video(evaluation_video, tmp_path):
+    _, vid, _ = evaluation_video
+    logger = CSVLogger("eval", log_dir=str(tmp_path), video_format="pt")
+    logger.log_video("eval_video", vid, step=0)
+    (path,) = (tmp_path / "eval" / "videos").iterdir()
+    assert torch.equal(torch.load(path), vid)
+
+
+def _has(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not _has("moviepy.editor"), reason="TensorBoard's add_video needs moviepy 1.x")
+def test_the_examples_tensorboard_logger_takes_the_video(evaluation_video, tmp_path):
+    from torchrl.record.loggers import TensorboardLogger
+
+    _, vid, _ = evaluation_video
+    logger = TensorboardLogger("eval", log_dir=str(tmp_path))
+    logger.log_video("eval_video", vid, step=0)
+    logger.experiment.flush()
+    assert any(tmp_path.rglob("events.out.tfevents*"))
+
+
+@pytest.mark.skipif(not _has("moviepy"), reason="wandb.Video of raw frames needs moviepy")
+def test_the_examples_wandb_video_encodes(evaluation_video):
+    import wandb
+
+    env_test, vid, _ = evaluation_video
+    video = wandb.Video(vid, fps=1 / env_test.world.dt, format="mp4")
+    assert video._path.endswith(".mp4")
