@@ -57,3 +57,12 @@ def test_bench_env_prints_the_default_env_against_itself(capsys):
     rows = _rows(capsys.readouterr().out)
     assert rows["scenario"][:4] == ["worlds", "agents", "step eager", "rollout eager"]
     assert rows["2v1"][:2] == ["2", "2"] and float(rows["2v1"][2]) > 0
+
+
+def test_bench_render_prints_the_cost_of_filming(capsys):
+    bench = load_recipe("bench_render")
+    bench.main(["--scenarios", "2v1", "--steps", "3", "--repeats", "1", "--eval-worlds", "2"])
+    rows = _rows(capsys.readouterr().out)
+    assert rows["scenario"][:3] == ["frames", "render s", "ms/frame"]
+    assert rows["2v1"][0] == "3" and float(rows["2v1"][2]) > 0  # one frame per decision
+    assert float(rows["2v1"][-1]) > 0  # the filming's share of an evaluation
