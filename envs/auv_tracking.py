@@ -175,6 +175,11 @@ class AUVTrackingEnv(EnvBase):
             raise ValueError(f"mode={mode!r} is not supported: one of {list(RENDER_MODES)} (no window)")
         if visualize_when_rgb:
             raise ValueError("visualize_when_rgb=True is not supported: this world opens no window")
+        return np.asarray(self.render_image(env_index, agent_index_focus).convert("RGB"))
+
+    def render_image(self, env_index: int = 0, agent_index_focus: int | None = None):
+        """The frame of :meth:`render` as a PIL palette image (``envs.render.PALETTE``): what a video
+        keeps and a GIF encodes, with no colour conversion."""
         _check_index("env_index", env_index, self.num_envs)
         if agent_index_focus is not None:
             _check_index("agent_index_focus", agent_index_focus, self.n_agents, none=True)
@@ -184,7 +189,7 @@ class AUVTrackingEnv(EnvBase):
             from envs.render import Renderer  # PIL is imported only by code that renders
 
             self._renderer = Renderer(self)
-        return self._renderer.rgb(
+        return self._renderer.frame(
             int(env_index), None if agent_index_focus is None else int(agent_index_focus)
         )
 

@@ -137,15 +137,18 @@ class EvalFilm:
         folder: where the videos go (``<run>/videos``).
         fps: frames per second of the video (a frame per decision).
         world: the world filmed (``env_index`` of ``render``).
+        focus: an AUV to follow (``agent_index_focus`` of ``render``), or ``None``: the whole scene.
     """
 
-    def __init__(self, env: Any, folder: str | Path, fps: float = 20.0, world: int = 0):
+    def __init__(
+        self, env: Any, folder: str | Path, fps: float = 20.0, world: int = 0, focus: int | None = None
+    ):
         if not fps > 0:
             raise ValueError(f"bad value for 'eval.video_fps': {fps!r}; allowed: a positive number")
         num_envs = int(getattr(env, "num_envs", 1))
         if isinstance(world, bool) or not isinstance(world, int) or not 0 <= world < num_envs:
             raise ValueError(f"world={world!r} is not allowed: an integer in [0, {num_envs - 1}]")
-        self.env, self.folder, self.fps, self.world = env, Path(folder), float(fps), world
+        self.env, self.folder, self.fps, self.world, self.focus = env, Path(folder), float(fps), world, focus
         self.frames: list[Image.Image] = []
 
     @classmethod
@@ -166,7 +169,10 @@ class EvalFilm:
 
     def shoot(self) -> None:
         """Render the filmed world now and keep the frame (as a palette image: a third of the memory)."""
-        frame = self.env.render(mode="rgb_array", env_index=self.world, agent_index_focus=None)
+        if hasattr(self.env, "render_image"):  # AUVTrackingEnv: the palette frame itself
+            self.frames.append(self.env.render_image(self.world, self.focus))
+            return
+        frame = self.env.render(mode="rgb_array", env_index=self.world, agent_index_focus=self.focus)
         self.frames.append(_palette(frame))
 
     def publish(self, logger: Any = None, step: int = 0) -> Path:
