@@ -43,7 +43,7 @@ VIEW_SPAN = 2.6  # default top view: +-1.3 ring radii around the origin
 FOCUS_SPAN = 10.0  # agent_index_focus: +-5 tracking margins around the AUV
 SURFACE_ROW = TOP + 6  # side strip: the sea surface ...
 SEABED_ROW = HEIGHT - 10  # ... and the seabed
-CURRENT_STEP = 32  # px between current arrows
+CURRENT_STEP = 48  # px between current arrows (650 m in the default view)
 DEPTH_LEVELS = 32  # colours of the depth scale
 
 # palette (the frame is a "P" image: drawing and GIF encoding need no colour quantisation)

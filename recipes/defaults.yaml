@@ -50,7 +50,7 @@ eval:
   episodes: 128          # worlds, one full episode each, deterministic policy
   seed: 1000003
   threshold: 0.08
-  video: true            # film world 0 of each evaluation: <run>/videos/eval_<frames>.mp4, TensorBoard, W&B (docs/rendering.md)
+  video: false           # true: film world 0 of each evaluation into <run>/videos/, TensorBoard, W&B (docs/rendering.md; 5-15 % of a run's time)
   video_fps: 20          # frames per second of the video (one frame per decision)
 checkpoint:
   interval: 102400       # frames between checkpoints (and one at the end)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import importlib.util
 import io
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -175,13 +176,24 @@ class EvalFilm:
         frame = self.env.render(mode="rgb_array", env_index=self.world, agent_index_focus=self.focus)
         self.frames.append(_palette(frame))
 
-    def publish(self, logger: Any = None, step: int = 0) -> Path:
+    def publish(self, logger: Any = None, step: int = 0) -> Path | None:
         """Write ``videos/eval_<step>.mp4`` (``.gif`` without an encoder) and send it to ``logger``
-        (a :class:`sdamarl.loggers.MultiLogger`); returns the file. Frees the frames."""
-        path = write_video(self.frames, self.folder / f"eval_{int(step):09d}.mp4", self.fps)
+        (a :class:`sdamarl.loggers.MultiLogger`); returns the file. Frees the frames.
+
+        A video that cannot be written (disk full, a broken encoder) is a ``RuntimeWarning`` and
+        ``None``, not the end of the run; a logger backend that fails is disabled by the logger."""
+        frames, self.frames = self.frames, []
+        try:
+            path = write_video(frames, self.folder / f"eval_{int(step):09d}.mp4", self.fps)
+        except (OSError, RuntimeError) as err:
+            warnings.warn(
+                f"evaluation video at step {step} not written ({type(err).__name__}: {err})",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return None
         if logger is not None:
-            log_video(logger, self.frames, path, step, self.fps)
-        self.frames = []
+            log_video(logger, frames, path, step, self.fps)
         return path
 
 

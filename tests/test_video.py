@@ -126,6 +126,15 @@ def test_wandb_offline_receives_the_video_file(filmed, tmp_path, monkeypatch):
         lg.experiment.finish()
 
 
+def test_a_video_that_cannot_be_written_warns_and_the_run_goes_on(filmed, tmp_path):
+    (tmp_path / "videos").write_text("a file where the folder should be")
+    film = EvalFilm(filmed["env"], tmp_path / "videos", fps=10)
+    film.frames = [video._palette(f) for f in filmed["frames"]]
+    with pytest.warns(RuntimeWarning, match="evaluation video at step 4 not written"):
+        assert film.publish(None, step=4) is None
+    assert film.frames == []
+
+
 def test_gif_encoding_and_video_files_refuse_bad_input(tmp_path):
     frame = np.zeros((32, 32, 3), np.uint8)
     with pytest.raises(ValueError, match="no frames"):
@@ -198,3 +207,18 @@ def _equal(a, b) -> bool:
     if isinstance(a, torch.Tensor):
         return torch.equal(a, b)
     return a == b
+
+
+def test_film_recipe_films_a_scripted_policy_and_writes_one_frame_as_png(tmp_path):
+    film = load_recipe("film")
+    out, png = tmp_path / "film.mp4", tmp_path / "frame.png"
+    world = ["scenario=2v1", "env.max_steps=6", "env.compile_physics=false"]
+    written = film.main(["policy=expert", *world, f"out={out}", f"png={png}", "frame=5", "focus=1"])
+    assert written == [out, png]
+    assert imageio_ffmpeg.count_frames_and_secs(str(out))[0] == 6
+    frame = np.asarray(Image.open(png).convert("RGB"))
+    assert frame.shape == (480, 640, 3)
+    with pytest.raises(ValueError, match=r"bad value for 'frame': 6; allowed: 0\.\.5"):
+        film.main(["policy=random", "env.max_steps=6", f"out={out}", f"png={png}", "frame=6"])
+    with pytest.raises(ValueError, match="give exactly one of run="):
+        film.main([])
