@@ -2,23 +2,24 @@
 
 :class:`Renderer` draws what :meth:`envs.AUVTrackingEnv.render` returns, an ``H x W x 3`` uint8
 frame (:data:`HEIGHT` x :data:`WIDTH`) of one world, with PIL's ``ImageDraw`` on a palette image
-(no figure per frame: about a millisecond a frame, ``recipes/bench_render.py``):
+(no figure per frame: 2-4 ms a frame on one core, ``recipes/bench_render.py``), and keeps each
+world's paths from the frames drawn since its last reset:
 
 - **top view** (left, :data:`TOP` x :data:`TOP` px, north up, equal scale on both axes): the current
-  as arrows on a grid, obstacles (grey discs, outlined in the colour of their depth), targets
-  (diamonds) with their tracking rings (radius ``reward.tracking_margin``; green while an AUV
-  assigned to the target is inside), AUVs (discs) with a velocity tick, each AUV's line to its
-  assigned target (solid yellow: its own sonar detects it; dotted grey: it follows the
-  coordinator's track). AUVs, targets and obstacles are filled with the colour of their depth. A
-  detected target has a yellow outline; one no AUV detects is drawn hollow. Objects outside the view
-  are pinned to its edge.
+  as arrows on a grid, the AUVs' and targets' paths so far, obstacles (grey discs, outlined in the
+  colour of their depth), targets (diamonds) with their tracking rings (radius
+  ``reward.tracking_margin``; green while an AUV assigned to the target is inside), AUVs (discs) with
+  a velocity tick, each AUV's line to its assigned target (solid yellow: its own sonar detects it;
+  dotted grey: it follows the coordinator's track). AUVs and targets are filled with the colour of
+  their depth. A detected target has a yellow outline; one no AUV detects is drawn hollow. AUV and
+  target markers outside the view are pinned to its edge.
 - **side strip** (below, same horizontal axis): x against depth, from the surface to the seabed.
 - **legend** (right): step and time, AUVs within the tracking margin, targets detected, the depth
   scale, the symbols, the current's scale.
 
-The default view is centred on the origin (the targets start within ``target_spread`` of it) and
-spans ``VIEW_SPAN`` ring radii; ``agent_index_focus=i`` centres it on AUV ``i`` and spans
-``FOCUS_SPAN`` tracking margins. Rendering reads the world state only: it draws no random number.
+The default view follows the targets' centroid and spans ``VIEW_SPAN`` ring radii (5.2 km: the AUVs
+start 2 km out); ``agent_index_focus=i`` centres it on AUV ``i`` and spans ``FOCUS_SPAN`` tracking
+margins (800 m). Rendering reads the world state only: it draws no random number.
 """
 
 from __future__ import annotations
