@@ -37,6 +37,7 @@ from sdamarl.config import check_choices, load_config, run_dir, save_config
 from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
 from sdamarl.learner import mean_logs
 from sdamarl.loggers import LOGGER_BACKENDS, make_logger, progress_bar
+from sdamarl.video import EvalFilm
 
 __all__ = ["COMMON_CHOICES", "LAST_K", "RESUME_KEYS", "Run", "configure", "recipe", "train"]
 
@@ -254,9 +255,11 @@ def train(cfg: DictConfig, algorithm: type[Algorithm] | None = None, quiet: bool
                 counters["wall_s"] = wall0 + time.perf_counter() - t0
                 if frames >= counters["next_eval"] or frames >= c.total_frames:
                     counters["next_eval"] += cfg.eval.interval
-                    last_eval = evaluate(
-                        algo.eval_policy, run.eval_env, cfg.eval.seed, threshold=cfg.eval.threshold
-                    )
+                    film = EvalFilm.from_config(cfg.eval, run.eval_env, out)  # eval.video: sdamarl/video.py
+                    policy = algo.eval_policy if film is None else film.wrap(algo.eval_policy)
+                    last_eval = evaluate(policy, run.eval_env, cfg.eval.seed, threshold=cfg.eval.threshold)
+                    if film is not None:  # videos/eval_<frames>.mp4 and the loggers
+                        film.publish(logger, frames)
                     curve.append({"frames": frames, "wall_s": counters["wall_s"], **last_eval})
                     scalars.update({f"eval/{k}": v for k, v in last_eval.items()})
                 logger.log(scalars, frames)
