@@ -246,6 +246,8 @@ def _beats_baselines(
                 rows.append(_mark_floor(data, row, (first, b), sc))
     better = "higher" if HIGHER_IS_BETTER[metric] else "lower"
     notes = [f"Metric `{metric}` ({better} is better); P = P({data.label(first)} better than the baseline)."]
+    if claim_id == "C1":
+        notes.append(DIAGNOSIS_NOTE)
     return Claim(
         claim_id, statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes
     )
@@ -438,9 +440,15 @@ def _ablation(data: BenchmarkData, statement: str, reps: int, seed: int) -> Clai
         rows += vrows
         notes.append(f"{data.label(v)}: {overall_verdict([r['verdict'] for r in vrows])}.")
     notes.insert(0, f"Final `episode_reward`; P = P({data.label(full)} better than the ablated variant).")
+    notes.append(DIAGNOSIS_NOTE)
     return Claim("C6", statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes)
 
 
+#: C1 and C6: where the measurements of what costs SDA-MARL on this world are
+DIAGNOSIS_NOTE = (
+    "What costs SDA-MARL on this world, measured (the BC term against the critic, the EMA, the base, "
+    "the harvest): `docs/sdamarl_diagnosis.md`."
+)
 #: the figures (names of ``figures.make_all_figures``) linked from each claim's section
 CLAIM_FIGURES = {"C4": ("convergence",), "C5": ("diffusion_steps",), "C6": ("ablation",)}
 
