@@ -1,4 +1,6 @@
-"""Figures: 3-D trajectories of one world of a rollout (Fig. 7-style availability views)."""
+"""Figures: 3-D trajectories of one world of a rollout (the one drawing of them:
+:func:`draw_trajectories_3d`, also behind Fig. 7's panels in ``sdamarl.benchmark.figures``) and
+evaluation curves."""
 
 from __future__ import annotations
 
@@ -12,48 +14,90 @@ import numpy as np
 from tensordict import TensorDictBase
 
 
+def episode_arrays(
+    ro: TensorDictBase, n_t: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[np.ndarray, float]]]:
+    """One world's episode (a rollout indexed at the world, ``[time]``) as arrays: AUV and target
+    positions ``[T + 1, N | K, 3]`` (the start, then after each of the first ``n_t`` decisions),
+    the assigned target of each AUV ``[N]`` and the obstacles ``[(centre, radius), ...]``."""
+    n_t = ro.shape[0] if n_t is None else n_t
+
+    def with_start(key: tuple[str, ...]) -> np.ndarray:
+        start = ro[key][0].detach().cpu().numpy()
+        return np.concatenate([start[None], ro[("next", *key)][:n_t].detach().cpu().numpy()], 0)
+
+    assigned = ro["agents", "info", "assigned_target"][0].detach().cpu().numpy().reshape(-1).astype(int)
+    obstacles = []
+    if ("obstacles", "position") in ro.keys(include_nested=True):
+        centres = ro[0]["obstacles", "position"].detach().cpu().numpy().reshape(-1, 3)
+        radii = ro[0]["obstacles", "radius"].detach().cpu().numpy().reshape(-1)
+        obstacles = list(zip(centres, radii.tolist()))
+    return (
+        with_start(("agents", "info", "position")),
+        with_start(("targets", "position")),
+        assigned,
+        obstacles,
+    )
+
+
+def wire_sphere(ax: plt.Axes, centre: np.ndarray, radius: float) -> None:
+    u, v = np.mgrid[0 : 2 * np.pi : 12j, 0 : np.pi : 7j]
+    x, y, z = (np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v))
+    sphere = (c + radius * w for c, w in zip(centre, (x, y, z)))
+    ax.plot_wireframe(*sphere, color="grey", lw=0.4, axlim_clip=True)
+
+
+def draw_trajectories_3d(
+    ax: plt.Axes,
+    auv: np.ndarray,
+    tgt: np.ndarray,
+    assigned: np.ndarray,
+    obstacles: list[tuple[np.ndarray, float]],
+    last: int | None = None,
+    segments: np.ndarray | None = None,
+) -> list[np.ndarray]:
+    """The one drawing of 3-D trajectories (``plot_trajectories_3d``, Fig. 7's panels): points
+    ``0..last`` of every path; targets dashed with a star at ``last``, AUVs coloured by assigned
+    target (o start, ^ at ``last``), obstacles as wireframe spheres. With ``segments [N, 2]``
+    (``[lo, hi)`` per AUV) the paths are thin and each AUV's segment bold. Returns the points drawn
+    bold (the targets' and the segments'), for zooming."""
+    last = auv.shape[0] - 1 if last is None else last
+    colours = plt.get_cmap("tab10")
+    bold = []
+    for k in range(tgt.shape[1]):
+        ax.plot(*tgt[: last + 1, k].T, "--", color=colours(k), lw=1.8, label=f"target {k}", axlim_clip=True)
+        ax.scatter(*tgt[last, k], color=colours(k), marker="*", s=110, axlim_clip=True)
+    for i in range(auv.shape[1]):
+        c = colours(int(assigned[i]))
+        if segments is None:
+            ax.plot(*auv[: last + 1, i].T, color=c, lw=1, axlim_clip=True)
+        else:
+            ax.plot(*auv[: last + 1, i].T, color=c, lw=0.7, alpha=0.35, axlim_clip=True)
+            lo, hi = int(segments[i, 0]), min(int(segments[i, 1]), last)
+            if hi > lo:
+                ax.plot(*auv[lo : hi + 1, i].T, color=c, lw=2.2, axlim_clip=True)
+                bold.append(auv[lo : hi + 1, i])
+        ax.scatter(*auv[0, i], color=c, marker="o", s=14, axlim_clip=True)
+        ax.scatter(*auv[last, i], color=c, marker="^", s=30, axlim_clip=True)
+    for centre, radius in obstacles:
+        wire_sphere(ax, centre, radius)
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    return bold
+
+
 def plot_trajectories_3d(
     rollout: TensorDictBase,
     path: str | Path,
     world: int = 0,
     title: str = "",
-    obstacles: tuple[np.ndarray, np.ndarray] | None = None,
+    obstacles: list[tuple[np.ndarray, float]] | None = None,
 ) -> Path:
-    """Save AUV (solid, coloured by assigned target) and target (dashed) paths of ``world``.
-
-    ``obstacles = (centres [M, 3], radii [M])`` draws the obstacles as wireframe spheres.
-    """
-    ro = rollout[world]
-    auv = ro["next", "agents", "info", "position"].cpu().numpy()  # [T, N, 3]
-    start = ro["agents", "info", "position"][0].cpu().numpy()
-    auv = np.concatenate([start[None], auv], 0)
-    tgt = ro["next", "targets", "position"].cpu().numpy()  # [T, K, 3]
-    tgt = np.concatenate([ro["targets", "position"][0].cpu().numpy()[None], tgt], 0)
-    assigned = ro["agents", "info", "assigned_target"][0].cpu().numpy()
-    colours = plt.get_cmap("tab10")
+    """Save AUV (solid, coloured by assigned target) and target (dashed) paths of ``world``
+    (:func:`draw_trajectories_3d`); the obstacles are the rollout's own unless given."""
+    auv, tgt, assigned, own = episode_arrays(rollout[world])
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
-    for k in range(tgt.shape[1]):
-        ax.plot(*tgt[:, k].T, "--", color=colours(k), lw=2, label=f"target {k}")
-        ax.scatter(*tgt[-1, k], color=colours(k), marker="*", s=120)
-    for i in range(auv.shape[1]):
-        c = colours(int(assigned[i]))
-        ax.plot(*auv[:, i].T, color=c, lw=1)
-        ax.scatter(*auv[0, i], color=c, marker="o", s=15)
-        ax.scatter(*auv[-1, i], color=c, marker="^", s=30)
-    if obstacles is not None:
-        u, v = np.mgrid[0 : 2 * np.pi : 12j, 0 : np.pi : 7j]
-        for centre, r in zip(*obstacles):
-            ax.plot_wireframe(
-                centre[0] + r * np.cos(u) * np.sin(v),
-                centre[1] + r * np.sin(u) * np.sin(v),
-                centre[2] + r * np.cos(v),
-                color="grey",
-                lw=0.4,
-            )
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    draw_trajectories_3d(ax, auv, tgt, assigned, own if obstacles is None else obstacles)
     ax.set_title(title or "AUV trajectories (o start, ^ end; dashed: targets)")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()

@@ -40,6 +40,7 @@ from tensordict import TensorDict, TensorDictBase
 from sdamarl.benchmark.claims import C4_EXPERT_FRACTION, C5_RETURN_FRACTION, c4_threshold, c5_threshold
 from sdamarl.benchmark.records import BenchmarkData, CellRecord
 from sdamarl.evaluation import TRACKING_THRESHOLD
+from sdamarl.plotting import draw_trajectories_3d, episode_arrays
 
 __all__ = [
     "ablation_figure",
@@ -359,42 +360,23 @@ def phases_figure(
     """
     bounds = phase_boundaries(rollout, world, threshold, encircle_radius).detach().cpu().numpy()  # [N, 2]
     n_t = _episode_length(rollout, world)
-    ro = rollout[world]
-    auv = _with_start(ro, ("agents", "info", "position"), n_t)  # [T + 1, N, 3]: point t+1 after decision t
-    tgt = _with_start(ro, ("targets", "position"), n_t)
-    assigned = ro["agents", "info", "assigned_target"][0].detach().cpu().numpy().astype(int)
+    auv, tgt, assigned, obstacles = episode_arrays(rollout[world], n_t)  # point t+1 after decision t
     starts = np.concatenate([np.zeros((len(bounds), 1), int), bounds], 1)  # phase p: [starts[p], ends[p])
     ends = np.concatenate([bounds, np.full((len(bounds), 1), n_t)], 1)
     team_end = [int(ends[:, p].max()) for p in range(3)]
-    obstacles = _obstacles(ro)
     colours = plt.get_cmap("tab10")
     fig = plt.figure(figsize=(16, 5.8))
     for p, name in enumerate(PHASES):
         ax = fig.add_subplot(1, 3, p + 1, projection="3d")
         last = team_end[p]  # points 0..last
         first = 0 if p == 0 else int(starts[:, p].min())
+        segments = np.stack([starts[:, p], ends[:, p]], 1)
         box = [tgt[first : last + 1].reshape(-1, 3)]
-        for k in range(tgt.shape[1]):
-            ax.plot(
-                *tgt[: last + 1, k].T, "--", color=colours(k), lw=1.8, label=f"target {k}", axlim_clip=True
-            )
-            ax.scatter(*tgt[last, k], color=colours(k), marker="*", s=110, axlim_clip=True)
-        for i in range(auv.shape[1]):
-            c = colours(assigned[i])
-            ax.plot(*auv[: last + 1, i].T, color=c, lw=0.7, alpha=0.35, axlim_clip=True)
-            lo, hi = starts[i, p], min(ends[i, p], last)
-            if hi > lo:
-                ax.plot(*auv[lo : hi + 1, i].T, color=c, lw=2.2, axlim_clip=True)
-                box.append(auv[lo : hi + 1, i])
-            ax.scatter(*auv[0, i], color=c, marker="o", s=14, axlim_clip=True)
-            ax.scatter(*auv[last, i], color=c, marker="^", s=30, axlim_clip=True)
+        box += draw_trajectories_3d(ax, auv, tgt, assigned, obstacles, last, segments)
         for k in sorted(set(assigned.tolist())):
             ax.plot([], [], color=colours(k), lw=2.2, label=f"AUVs of target {k}")
-        for centre, radius in obstacles:
-            _wire_sphere(ax, centre, radius)
         whole = p == 0 or len(box) == 1  # the approach, or a phase no AUV reached: the whole view
         _zoom(ax, np.concatenate([auv[: last + 1].reshape(-1, 3), *box] if whole else box))
-        ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
         ax.set_title(f"({'abc'[p]}) {name}\ndecisions 0–{last} of {n_t}", fontsize=10)
         if p == 0:
             ax.legend(loc="upper left", fontsize=7)
@@ -421,15 +403,14 @@ def episode_record(
     world = 0 if found is None else found
     n_t = _episode_length(rollout, world)
     ro = rollout[world]
-    obstacles = _obstacles(ro)
+    auv, tgt, assigned, obstacles = episode_arrays(ro, n_t)
     dist = ro["next", "agents", "info", "normalized_distance"][:n_t, :, 0]
-    assigned = ro["agents", "info", "assigned_target"][0].reshape(-1)
     return {
         "scenario": _scenario_of(rollout),
         "world": world,
         "tracks": found is not None,
-        "auv": _rounded(_with_start(ro, ("agents", "info", "position"), n_t), 2),
-        "targets": _rounded(_with_start(ro, ("targets", "position"), n_t), 2),
+        "auv": _rounded(auv, 2),
+        "targets": _rounded(tgt, 2),
         "distance": _rounded(dist.detach().cpu().numpy(), 5),
         "assigned": [int(a) for a in assigned.tolist()],
         "obstacles": [[_rounded(c, 2), round(float(r), 2)] for c, r in obstacles],
@@ -671,27 +652,6 @@ def _episode_length(rollout: TensorDictBase, world: int) -> int:
         return n_t
     hits = done.reshape(n_t, -1).any(-1).nonzero()
     return int(hits[0, 0]) + 1 if len(hits) else n_t
-
-
-def _with_start(ro: TensorDictBase, key: tuple[str, ...], n_t: int) -> np.ndarray:
-    """``[T + 1, ...]`` positions: the start (``key`` at 0) then after each decision (``("next", *key)``)."""
-    start = ro[key][0].detach().cpu().numpy()
-    return np.concatenate([start[None], ro[("next", *key)][:n_t].detach().cpu().numpy()], 0)
-
-
-def _obstacles(ro: TensorDictBase) -> list[tuple[np.ndarray, float]]:
-    if ("obstacles", "position") not in ro.keys(include_nested=True):
-        return []
-    centres = ro[0]["obstacles", "position"].detach().cpu().numpy().reshape(-1, 3)
-    radii = ro[0]["obstacles", "radius"].detach().cpu().numpy().reshape(-1)
-    return list(zip(centres, radii.tolist()))
-
-
-def _wire_sphere(ax: plt.Axes, centre: np.ndarray, radius: float) -> None:
-    u, v = np.mgrid[0 : 2 * np.pi : 12j, 0 : np.pi : 7j]
-    x, y, z = (np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v))
-    sphere = (c + radius * w for c, w in zip(centre, (x, y, z)))
-    ax.plot_wireframe(*sphere, color="grey", lw=0.4, axlim_clip=True)
 
 
 def _zoom(ax: plt.Axes, points: np.ndarray, margin: float = 0.1, min_span: float = 40.0) -> None:
