@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import AUVTrackingEnv, PursuitExpert
 from sdamarl.evaluation import evaluate
-from sdamarl.runs import load_run, parse_tool_args
+from sdamarl.runs import check_tool_args, load_run, parse_tool_args, scripted_world
 from sdamarl.video import EvalFilm, write_video
 
 DEFAULTS = {
@@ -34,26 +34,13 @@ DEFAULTS = {
     "fps": 20,
     "frame": 0,
 }
-POLICIES = ("expert", "random")
 
 
 def parse(argv: list[str]) -> tuple[dict, dict]:
     args, env_over = parse_tool_args(argv, DEFAULTS, text_keys=("run", "out", "png"))
-    if bool(args["run"]) == bool(args["policy"]):
-        raise ValueError("give exactly one of run=<run folder> or policy=expert|random")
-    if args["policy"] and args["policy"] not in POLICIES:
-        raise ValueError(f"bad value for 'policy': {args['policy']!r}; allowed: {list(POLICIES)}")
-    if args["run"] and args["scenario"]:
-        raise ValueError("scenario= is for policy=...; a run's world changes with env.scenario=...")
     if args["episodes"] is None:
         args["episodes"] = 4 if args["run"] else 1
-    for key, low in (("episodes", 1), ("world", 0), ("frame", 0)):
-        if isinstance(args[key], bool) or not isinstance(args[key], int) or args[key] < low:
-            raise ValueError(f"bad value for {key!r}: {args[key]!r}; allowed: an integer >= {low}")
-    if args["world"] >= args["episodes"]:
-        raise ValueError(
-            f"bad value for 'world': {args['world']}; allowed: 0..{args['episodes'] - 1} (episodes)"
-        )
+    check_tool_args(args, {"episodes": 1, "world": 0, "frame": 0})
     return args, env_over
 
 
@@ -66,16 +53,7 @@ def main(argv: list[str]) -> list[Path]:
         env, policy, seed = run.env, run.policy, run.seed
         out = Path(args["out"] or run.folder / "videos" / f"film_world{args['world']}.mp4")
     else:
-        seed = 0 if args["seed"] is None else int(args["seed"])
-        scenario = str(args["scenario"] or env_over.pop("scenario", "2v1"))
-        env = AUVTrackingEnv(
-            scenario=scenario,
-            num_envs=args["episodes"],
-            device=args["device"] or "cpu",
-            seed=seed,
-            **env_over,
-        )
-        torch.manual_seed(seed)  # the random policy samples from torch's global generator
+        env, seed = scripted_world(args, env_over)
         policy = PursuitExpert(env) if args["policy"] == "expert" else _Random(env)
         out = Path(args["out"] or "film.mp4")
     film = EvalFilm(env, out.parent, fps=float(args["fps"]), world=args["world"], focus=args["focus"])

@@ -19,10 +19,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from envs import AUVTrackingEnv, PursuitExpert
+from envs import PursuitExpert
 from sdamarl.evaluation import TRACKING_THRESHOLD
 from sdamarl.replay_html import replay_html
-from sdamarl.runs import load_run, parse_tool_args
+from sdamarl.runs import check_tool_args, load_run, parse_tool_args, scripted_world
 
 DEFAULTS = {
     **dict.fromkeys(("run", "policy", "scenario", "seed", "out", "device", "threads")),
@@ -31,24 +31,11 @@ DEFAULTS = {
     "max_frames": 200,
     "title": "",
 }
-POLICIES = ("expert", "random")
 
 
 def parse(argv: list[str]) -> tuple[dict, dict]:
     args, env_over = parse_tool_args(argv, DEFAULTS, text_keys=("run", "out", "title"))
-    if bool(args["run"]) == bool(args["policy"]):
-        raise ValueError("give exactly one of run=<run folder> or policy=expert|random")
-    if args["policy"] and args["policy"] not in POLICIES:
-        raise ValueError(f"bad value for 'policy': {args['policy']!r}; allowed: {list(POLICIES)}")
-    if args["run"] and args["scenario"]:
-        raise ValueError("scenario= is for policy=...; a run's world changes with env.scenario=...")
-    for key, low in (("episodes", 1), ("world", 0), ("max_frames", 2)):
-        if isinstance(args[key], bool) or not isinstance(args[key], int) or args[key] < low:
-            raise ValueError(f"bad value for {key!r}: {args[key]!r}; allowed: an integer >= {low}")
-    if args["world"] >= args["episodes"]:
-        raise ValueError(
-            f"bad value for 'world': {args['world']}; allowed: 0..{args['episodes'] - 1} (episodes)"
-        )
+    check_tool_args(args, {"episodes": 1, "world": 0, "max_frames": 2})
     return args, env_over
 
 
@@ -65,20 +52,11 @@ def main(argv: list[str]) -> Path:
         title = f"{run.algorithm}@{run.frames} frames, {run.cfg.env.scenario}, world {world}, seed {run.seed}"
         out = Path(args["out"] or run.folder / "replay.html")
     else:
-        seed = 0 if args["seed"] is None else int(args["seed"])
-        scenario = args["scenario"] or overrides.pop("scenario", "2v1")
-        env = AUVTrackingEnv(
-            scenario=str(scenario),
-            num_envs=args["episodes"],
-            device=args["device"] or "cpu",
-            seed=seed,
-            **overrides,
-        )
-        torch.manual_seed(seed)  # the random policy samples from torch's global generator
+        env, seed = scripted_world(args, overrides)
         policy = PursuitExpert(env) if args["policy"] == "expert" else None
         rollout = env.rollout(env.cfg.max_steps, policy, break_when_any_done=False)
         threshold = TRACKING_THRESHOLD
-        title = f"{args['policy']} policy, {scenario}, world {world}, seed {seed}"
+        title = f"{args['policy']} policy, {env.scenario}, world {world}, seed {seed}"
         out = Path(args["out"] or "replay.html")
     path = replay_html(rollout, out, world, args["title"] or title, threshold, args["max_frames"])
     print(path)

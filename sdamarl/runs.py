@@ -117,3 +117,39 @@ def parse_tool_args(
         else:
             raise ValueError(f"unknown key {key!r}; allowed: {list(args)} or env.<world keyword>")
     return args, OmegaConf.to_container(OmegaConf.from_dotlist(env_over)).get("env", {})
+
+
+#: the scripted policies the run tools (``recipes/replay.py``, ``recipes/film.py``) can show
+TOOL_POLICIES = ("expert", "random")
+
+
+def check_tool_args(args: Mapping[str, Any], int_keys: Mapping[str, int]) -> None:
+    """The checks the run tools share: exactly one of ``run=`` / ``policy=``, a known policy,
+    ``scenario=`` only with a policy, ``int_keys`` integers at or above their bound, and ``world``
+    one of the ``episodes`` worlds. Raises ``ValueError`` naming the key and what is allowed."""
+    if bool(args["run"]) == bool(args["policy"]):
+        raise ValueError("give exactly one of run=<run folder> or policy=expert|random")
+    if args["policy"] and args["policy"] not in TOOL_POLICIES:
+        raise ValueError(f"bad value for 'policy': {args['policy']!r}; allowed: {list(TOOL_POLICIES)}")
+    if args["run"] and args["scenario"]:
+        raise ValueError("scenario= is for policy=...; a run's world changes with env.scenario=...")
+    for key, low in int_keys.items():
+        if isinstance(args[key], bool) or not isinstance(args[key], int) or args[key] < low:
+            raise ValueError(f"bad value for {key!r}: {args[key]!r}; allowed: an integer >= {low}")
+    if args["world"] >= args["episodes"]:
+        raise ValueError(
+            f"bad value for 'world': {args['world']}; allowed: 0..{args['episodes'] - 1} (episodes)"
+        )
+
+
+def scripted_world(args: Mapping[str, Any], env_over: dict[str, Any]) -> tuple[AUVTrackingEnv, int]:
+    """``(env, seed)`` for a run tool's ``policy=``: ``episodes`` worlds of ``scenario`` (or
+    ``env.scenario``, default 2v1) seeded with ``seed`` (default 0), torch's global generator seeded
+    too (the random policy samples from it)."""
+    seed = 0 if args["seed"] is None else int(args["seed"])
+    scenario = str(args["scenario"] or env_over.pop("scenario", "2v1"))
+    env = AUVTrackingEnv(
+        scenario=scenario, num_envs=args["episodes"], device=args["device"] or "cpu", seed=seed, **env_over
+    )
+    torch.manual_seed(seed)
+    return env, seed
