@@ -1,0 +1,22 @@
+# preset=confirm: the confirmation of SDA-MARL's default (issue 18, docs/sdamarl_diagnosis.md) on 5
+# seeds: the default against MATD3, MADDPG and DSBM, and its three ablations (C6), on 2v1 at the
+# factorial's budget and on 4v2 at a budget where MATD3 has learned. Every group at its recipe's
+# defaults (no tuning). The 2v1 cells of SDA-MARL, MATD3 and MADDPG on seeds 0-2 are the factorial's
+# (results/diagnosis; the same resolved configs, checked when they were copied into this ledger).
+# PROVISIONAL 4v2 budget: the standard preset's, until MATD3's measured 4v2 curve (docs/benchmark.md)
+# confirms or replaces it; no 4v2 cell of this preset has run on it yet.
+#   python recipes/benchmark.py preset=confirm
+preset: confirm
+scenarios: [2v1, 4v2]
+seeds: [0, 1, 2, 3, 4]
+total_frames: 480000
+budgets: {2v1: 480000, 4v2: 1536000}
+evaluations: 8
+checkpoints: 4
+study_scenarios:
+  diffusion_steps: []
+  ablation: [2v1, 4v2]
+studies:
+  main: [sdamarl, matd3, maddpg, dsbm]
+  diffusion_steps: []
+  ablation: [sdamarl, sdamarl_no_diffusion, sdamarl_no_supervision, sdamarl_no_bc]
