@@ -246,7 +246,9 @@ def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
     assert math.isfinite(ref["expert"]["mean_distance_sd"]) and ref["expert"]["mean_distance_sd"] > 0
 
 
-@pytest.mark.parametrize("preset", ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis"])
+@pytest.mark.parametrize(
+    "preset", ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis", "confirm"]
+)
 def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
     """A bad override would fail cells hours into a cluster run: each cell's command must resolve."""
     from sdamarl.loop import configure

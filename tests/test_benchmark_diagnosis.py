@@ -88,3 +88,22 @@ def test_the_curve_table_averages_each_evaluation_over_the_seeds(tmp_path):
     assert lines[2] == "| S | 5.0 | 30.0 | 2 |" and lines[3] == "| variant | 50.0 | 50.0 | 1 |"
     with pytest.raises(ValueError, match="no finished cell"):
         curve_table(tmp_path, ["nope"])
+
+
+def test_the_command_tables_every_study_s_groups_once(tmp_path, capsys):
+    """``python -m sdamarl.benchmark.diagnosis <folder>``: preset=confirm's ablations (a study of
+    their own) are tabled beside its main study, each group once, main's first."""
+    from sdamarl.benchmark.diagnosis import main
+
+    (tmp_path / "benchmark.yaml").write_text(
+        "studies: {main: [sdamarl, matd3], diffusion_steps: [], ablation: [sdamarl, no_bc]}\n"
+        "groups: {sdamarl: {label: S}, matd3: {label: M}, no_bc: {label: w/o BC}}\n"
+    )
+    for group, score in (("sdamarl", 0.5), ("matd3", 0.4), ("no_bc", 0.3)):
+        folder = _cell(tmp_path, group, 0, score, 300, [0.0])
+        (folder / "curve.json").write_text(json.dumps([{"frames": 1000, "tracking_accuracy": score}]))
+    main([str(tmp_path)])
+    table, curves = capsys.readouterr().out.split("\n\n")
+    arms = [line.split(" | ")[0] for line in table.splitlines()[2:]]
+    assert arms == ["| S", "| M", "| w/o BC"]
+    assert [line.split(" | ")[0] for line in curves.splitlines()[2:]] == arms

@@ -357,11 +357,26 @@ def test_the_fixture_ledger_holds_kilobytes_and_no_machine_paths():
     for path in FIXTURE.rglob("*"):
         if path.is_file():
             assert path.suffix in (".json", ".yaml") and path.stat().st_size < 64_000, path
-            text = path.read_text()
-            assert "/work/" not in text and "/tmp/" not in text and "/root/" not in text, path
+            assert neutral(path.read_text()) == path.read_text(), path  # no absolute path of any machine
     info = json.loads((FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0" / "cell.json").read_text())
     assert len(info["code"]["commit"]) == 40 and info["code"]["dirty"] is False
     assert (FIXTURE / "smoke" / "sdamarl" / "2v1" / "seed0" / "phases.json").exists()  # Fig. 7's episode
+
+
+@pytest.mark.parametrize("ledger", sorted(p.parent.name for p in (ROOT / "results").glob("*/benchmark.yaml")))
+def test_every_committed_ledger_holds_its_preset_as_committed(ledger):
+    """results/<preset>/: its cells are those of the committed preset (no frozen key, budget or group
+    changed), every cell is complete, and no file holds a machine path."""
+    saved = OmegaConf.load(ROOT / "results" / ledger / "benchmark.yaml")
+    assert saved.preset == ledger
+    assert bench.frozen_changes(saved, bench.configure([f"preset={ledger}"])) == []
+    for cell in (ROOT / "results" / ledger).glob("*/*/seed*"):
+        info = json.loads((cell / "cell.json").read_text())
+        assert info["status"] == "done" and len(info["code"]["commit"]) == 40, cell
+        assert (cell / "metrics.json").exists() and (cell / "config.yaml").exists(), cell
+    for path in (ROOT / "results" / ledger).rglob("*"):
+        if path.is_file():
+            assert path.stat().st_size < 64_000 and neutral(path.read_text()) == path.read_text(), path
 
 
 def _report(out_dir: Path, ledger: Path | None = None, docs: Path | None = None) -> Path:

@@ -192,9 +192,10 @@ def group_labels(root: str | Path) -> dict[str, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/diagnosis> [scenario]``:
-    the table of the folder's ``main`` study (``preset=diagnosis``), the default SDA-MARL as the
-    reference, then the arms' learning curves (mean over seeds)."""
+    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenario]``:
+    the table of every group of the folder's studies (``main`` first, then the others' groups not in
+    it: ``preset=diagnosis``'s arms, ``preset=confirm``'s baselines and ablations), the default
+    SDA-MARL as the reference, then the groups' learning curves (mean over seeds)."""
     import sys
 
     args = list(sys.argv[1:] if argv is None else argv)
@@ -202,7 +203,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise SystemExit("usage: python -m sdamarl.benchmark.diagnosis <benchmark folder> [scenario]")
     root, scenario = Path(args[0]), (args[1] if len(args) > 1 else "2v1")
     cfg: Any = OmegaConf.load(root / "benchmark.yaml")
-    groups, labels = list(cfg.studies.main), group_labels(root)
+    groups = list(dict.fromkeys(g for study in cfg.studies.values() for g in study or ()))
+    labels = group_labels(root)
     print(diagnosis_table(root, groups, scenario, labels=labels))
     print()
     print(curve_table(root, groups, scenario, labels=labels))
