@@ -34,6 +34,7 @@ algo:
   lr: 1.0e-3
   actor_lr: null         # null = lr
   critic_lr: null
+  lr_scale: 1.0          # multiplies every learning rate above and the algorithm's own (the tuning sweep's knob)
   batch_size: 512
   min_buffer: 4000       # S_min: transitions before the first update
   update_interval: 1024  # I_update: behaviour frames between update rounds

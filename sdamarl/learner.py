@@ -168,6 +168,8 @@ class Learner:
         grad_clip: max gradient norm per objective (``None``/0: no clipping).
         on_priorities: ``(batch) -> None``, e.g. ``rb.update_priority``, for steps with
             ``priorities=True``.
+        lr_scale: multiplies every objective's learning rate (``algo.lr_scale``: one knob that
+            scales an algorithm's rates together, the benchmark's tuning sweep).
         compile: run each step's loss module under ``torch.compile`` (its backward compiled by
             AOTAutograd); the same losses and parameters as eager.
         compile_mode: ``torch.compile``'s mode, one of :data:`COMPILE_MODES`
@@ -180,6 +182,7 @@ class Learner:
         tau: float,
         grad_clip: float | None = None,
         on_priorities: Callable[[TensorDictBase], None] | None = None,
+        lr_scale: float = 1.0,
         compile: bool = False,
         compile_mode: str = "default",
     ) -> None:
@@ -190,6 +193,8 @@ class Learner:
             raise ValueError(f"update step names must be unique, got {names}")
         if not 0.0 <= float(tau) <= 1.0:
             raise ValueError(f"tau must be in [0, 1], got {tau!r}")
+        if not float(lr_scale) > 0.0:
+            raise ValueError(f"lr_scale must be a positive factor, got {lr_scale!r}")
         self.steps = list(steps)
         self.tau, self.grad_clip, self.on_priorities = float(tau), grad_clip, on_priorities
         self.optimisers: dict[str, torch.optim.Optimizer] = {}
@@ -198,7 +203,7 @@ class Learner:
             for name, obj in step.objectives.items():
                 if name in self.optimisers:
                     raise ValueError(f"optimiser name {name!r} is used by two objectives")
-                self.optimisers[name] = make_adam(obj.params, float(obj.lr))
+                self.optimisers[name] = make_adam(obj.params, float(obj.lr) * float(lr_scale))
                 for p in obj.params:
                     owner.setdefault(id(p), name)
         # which targets move after which optimiser: a target follows the optimiser of its source

@@ -247,7 +247,7 @@ def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
 
 
 @pytest.mark.parametrize(
-    "preset", ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis", "confirm"]
+    "preset", ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis", "confirm", "tuning"]
 )
 def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
     """A bad override would fail cells hours into a cluster run: each cell's command must resolve."""

@@ -123,3 +123,23 @@ def test_the_custom_loss_example_registers_a_loss_the_recipe_builds():
     algo.diffusion_updates = cfg.algo.ema_start
     algo._switch_bc()
     assert algo.actor_loss.bc_coef == 0.2
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_lr_scale_multiplies_every_optimiser_s_rate(name):
+    """``algo.lr_scale`` (the tuning sweep's knob) scales each of an algorithm's rates, whatever
+    its own keys (actor_lr, critic_lr, alpha_lr, diffusion_lr): 0.5 and 3 against 1, per optimiser."""
+    from recipe_runs import build_algorithm
+
+    def rates(scale: float) -> dict[str, float]:
+        algo, _ = build_algorithm(name, f"algo.lr_scale={scale}", "algo.critic_lr=2.0e-3")
+        learner = algo.make_learner(None)
+        return {n: o.param_groups[0]["lr"] for n, o in learner.optimisers.items()}
+
+    base, half, triple = rates(1.0), rates(0.5), rates(3.0)
+    assert base and set(base) == set(half) == set(triple)
+    for n, lr in base.items():
+        assert half[n] == pytest.approx(0.5 * lr) and triple[n] == pytest.approx(3.0 * lr), n
+    assert len(set(base.values())) > 1 or name in ("mappo", "ma_a3c")  # critic_lr differs from lr
+    with pytest.raises(ValueError, match="lr_scale must be a positive factor, got 0.0"):
+        rates(0.0)

@@ -212,6 +212,7 @@ class Algorithm:
             tau=a.tau,
             grad_clip=a.grad_clip,
             on_priorities=None if rb is None else rb.update_priority,
+            lr_scale=float(a.get("lr_scale", 1.0)),
             compile=bool(self.cfg.get("compile", False)),
             compile_mode=str(self.cfg.get("compile_mode", "default")),
         )
