@@ -140,6 +140,6 @@ def test_lr_scale_multiplies_every_optimiser_s_rate(name):
     assert base and set(base) == set(half) == set(triple)
     for n, lr in base.items():
         assert half[n] == pytest.approx(0.5 * lr) and triple[n] == pytest.approx(3.0 * lr), n
-    assert len(set(base.values())) > 1 or name in ("mappo", "ma_a3c")  # critic_lr differs from lr
-    with pytest.raises(ValueError, match="lr_scale must be a positive factor, got 0.0"):
+    assert len(set(base.values())) > 1  # critic_lr differs from lr: each rate is scaled, not replaced
+    with pytest.raises(ValueError, match=r"lr_scale must be a positive factor, got 0\.0"):
         rates(0.0)
