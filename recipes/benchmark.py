@@ -1,7 +1,7 @@
 """The benchmark: the paper's tables and figures over seeds, from one resumable command.
 
     python recipes/benchmark.py [preset=standard|quick|smoke|paper|paper_literal]
-        [out_dir=runs/benchmark-<preset>] [action=all|run|report|status|publish]
+        [out_dir=runs/benchmark-<preset>] [action=all|run|report|status|publish|adopt]
         [runner=local|ray] [runner.workers=2] [runner.address=auto] [seeds=[0,1,2]]
         [ledger=results] [commit=<sha>] [publish=true] [key=value ...]
 
@@ -19,9 +19,11 @@ The cells train in the benchmark folder ``out_dir`` (``benchmark.yaml``, ``cells
 reads the ledger alone, so a fresh clone rebuilds every table and figure; ``publish=true`` also
 writes ``docs/results.md`` and ``docs/figures/benchmark/``. ``action=publish`` copies the finished
 cells of a benchmark folder into the ledger (``commit=<sha>``: the commit they ran on, for cells
-made before cells recorded it). Rerunning the same command continues an interrupted benchmark
-(Ctrl-C or SIGTERM: the running cells checkpoint first). The config is ``recipes/benchmark.yaml`` +
-``benchmark_<preset>.yaml``; a preset ``<name>_<variant>`` is merged over preset ``<name>``.
+made before cells recorded it); ``action=adopt adopt.source=results/<other>`` copies the cells of
+another ledger that are the same runs (equal resolved configs), so that no cell is trained twice.
+Rerunning the same command continues an interrupted benchmark (Ctrl-C or SIGTERM: the running
+cells checkpoint first). The config is ``recipes/benchmark.yaml`` + ``benchmark_<preset>.yaml``; a
+preset ``<name>_<variant>`` is merged over preset ``<name>``.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ from omegaconf import DictConfig, OmegaConf
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import SCENARIOS
-from sdamarl.benchmark.cells import REPO, Cell, plan_cells, summarize_states
+from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summarize_states
+from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
@@ -47,7 +50,7 @@ from sdamarl.benchmark.runners import RUNNERS, print_report, run_cells
 from sdamarl.config import check_choices, load_config
 
 HERE = Path(__file__).resolve().parent
-ACTIONS = ("all", "run", "report", "status", "publish")
+ACTIONS = ("all", "run", "report", "status", "publish", "adopt")
 #: keys that fix what a cell is: a rerun into an existing benchmark folder or ledger may not change
 #: them ("budgets": every scenario's budget, ``budgets[scenario]`` else ``total_frames``)
 FROZEN = ("budgets", "evaluations", "checkpoints", "overrides", "algorithm_overrides")
@@ -58,7 +61,7 @@ OPEN = (
     "seeds_per_scenario",
 )  # fmt: skip
 #: arguments that say where and how this machine runs: left out of the command a report prints
-MACHINE_ARGS = ("out_dir", "out", "runner", "commit")
+MACHINE_ARGS = ("out_dir", "out", "runner", "commit", "adopt")
 #: how ``action=status`` names the states of :func:`summarize_states`
 STATE_NAMES = {"ledger": "in the ledger", "done": "done here", "resumable": "resumable", "failed": "failed",
                "new": "pending"}  # fmt: skip
@@ -254,6 +257,38 @@ def publish(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
     return out
 
 
+def run_config(cell: Cell, cfg: DictConfig) -> DictConfig:
+    """The run config ``cell``'s command resolves to in its recipe (what its ``config.yaml`` holds)."""
+    from sdamarl.loop import configure as configure_run
+
+    command = cell_command(cell, Path("<cell>"), cfg, resume=False)
+    return configure_run(REPO / "recipes" / f"{cell.algorithm}.yaml", command[2:])
+
+
+def adopt(cfg: DictConfig) -> dict[str, list[str]]:
+    """``action=adopt``: the cells of the ledger ``adopt.source`` that are the same runs as cells
+    of this preset (``adopt.groups``: ``here:there`` or a name for both; none: every group of the
+    preset), copied into this preset's ledger."""
+    ledger = ledger_folder(cfg)
+    if ledger is None or not cfg.adopt.source:
+        raise ValueError(
+            "action=adopt needs a ledger and adopt.source (a results ledger, e.g. results/diagnosis); "
+            f"got ledger={cfg.ledger!r}, adopt.source={cfg.adopt.source!r}"
+        )
+    source = Path(str(cfg.adopt.source))
+    source = source if source.is_absolute() else REPO / source
+    pairs = [str(g).split(":", 1) for g in cfg.adopt.groups] or [[g] for g in cfg.groups]
+    groups = {p[0]: p[-1] for p in pairs}
+    unknown = sorted(set(groups) - set(cfg.groups))
+    if unknown:
+        raise ValueError(f"bad value for 'adopt.groups': {unknown} are not groups of preset={cfg.preset}")
+    out = adopt_cells(
+        source, ledger, plan_cells(cfg), groups, lambda c: run_config(c, cfg), list(cfg.adopt.new_keys)
+    )
+    print(f"ledger {shown(ledger)}: " + ", ".join(f"{len(v)} {k}" for k, v in out.items()))
+    return out
+
+
 def report_command(argv: list[str]) -> str:
     """The command a report names: ``argv`` without :data:`MACHINE_ARGS`, machine paths removed."""
     kept = [a for a in argv if a.split("=", 1)[0].split(".")[0] not in MACHINE_ARGS]
@@ -336,6 +371,8 @@ def main(argv: list[str]) -> None:
         return
     if cfg.action == "publish":
         publish(root, cfg)
+    if cfg.action == "adopt":
+        adopt(cfg)
     if cfg.action in ("all", "run"):
         run(root, cfg)
     if cfg.action in ("all", "report"):

@@ -6,8 +6,13 @@ preset: standard         # the default of `python recipes/benchmark.py`
 out_dir: null            # benchmark folder (the cells' run folders); null: runs/benchmark-<preset> (out= is its old name)
 ledger: results          # the committed results ledger, relative to the repo: <ledger>/<preset>/; null: none
 commit: null             # action=publish: the commit that cells recording none ran on (folders made before cells recorded it)
+adopt:                   # action=adopt: copy another ledger's finished cells that are the same runs as this preset's
+  source: null           #   that ledger (results/diagnosis), relative to the repository
+  groups: []             #   [here:there, ...] (a bare name: the same group there); []: every group of this preset
+  new_keys: []           #   run-config keys the source's code lacked, taken at this preset's value (check they change nothing)
 action: all              # run (train the missing cells, publish them) | report (tables, figures, results.md
                          #   from the ledger) | all | status | publish (copy finished cells into the ledger)
+                         #   | adopt (copy the same runs from another ledger, see adopt)
 publish: false           # report also writes docs/results.md and docs/figures/benchmark/
 runner:
   kind: local            # local (worker processes on this machine) | ray (a Ray task per cell)

@@ -2,7 +2,7 @@
 # seeds: the default against MATD3, MADDPG and DSBM, and its three ablations (C6), on 2v1 at the
 # factorial's budget and on 4v2 at a budget where MATD3 has learned. Every group at its recipe's
 # defaults (no tuning). The 2v1 cells of SDA-MARL, MATD3 and MADDPG on seeds 0-2 are the factorial's
-# (results/diagnosis; the same resolved configs, checked when they were copied into this ledger).
+# (results/diagnosis), copied with action=adopt (docs/benchmark.md): the same resolved configs.
 # PROVISIONAL 4v2 budget: the standard preset's, until MATD3's measured 4v2 curve (docs/benchmark.md)
 # confirms or replaces it; no 4v2 cell of this preset has run on it yet.
 #   python recipes/benchmark.py preset=confirm

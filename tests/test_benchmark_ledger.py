@@ -26,7 +26,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
-from sdamarl.benchmark.ledger import in_ledger, ledger_cell, load_ledger, neutral, publish
+from sdamarl.benchmark.ledger import in_ledger, ledger_cell, ledger_run_config, load_ledger, neutral, publish
 from sdamarl.benchmark.provenance import code_version, is_older, newest, resumed_on
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
 from tests.recipe_runs import ROOT, load_recipe
@@ -445,3 +445,56 @@ def test_publish_true_writes_the_docs_from_the_ledger(tmp_path):
     bench.report(bench.benchmark_folder(cfg), cfg, REPORT_ARGV, docs=docs)
     assert (docs / "results.md").exists() and (docs / "figures" / "benchmark" / "phases_2v1.png").exists()
     assert math.isfinite((docs / "results.md").stat().st_size)
+
+
+def test_adopt_copies_another_ledgers_cell_only_when_it_is_the_same_run(tmp_path, capsys):
+    """action=adopt: a cell of another ledger whose resolved run config equals this cell's is copied
+    (with where it came from and the code it ran on); a changed value refuses it and names the key;
+    a key the source lacks refuses it unless adopt.new_keys names it."""
+    source = tmp_path / "src" / "smoke"
+    argv = [
+        "preset=smoke", f"ledger={tmp_path / 'ledger'}", f"out_dir={tmp_path / 'out'}", *ONE_CELL,
+        f"adopt.source={source}", "adopt.groups=[maddpg:other]",
+    ]  # fmt: skip
+    cfg = bench.configure(argv)
+    (cell,) = plan_cells(cfg)
+    there = source / "other" / "2v1" / "seed0"
+    shutil.copytree(FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0", there)
+    shutil.copyfile(FIXTURE / "smoke" / "benchmark.yaml", source / "benchmark.yaml")
+    shutil.copytree(FIXTURE / "smoke" / "reference", source / "reference")
+
+    def write_source(change: dict | None = None, drop: str | None = None) -> None:
+        run_cfg = ledger_run_config(bench.run_config(cell, cfg))
+        flat = OmegaConf.create(run_cfg)
+        for key, value in (change or {}).items():
+            OmegaConf.update(flat, key, value)
+        if drop:
+            section, key = drop.rsplit(".", 1)
+            del flat[section][key]
+        (there / "config.yaml").write_text(OmegaConf.to_yaml(flat))
+
+    here = tmp_path / "ledger" / "smoke"
+    write_source(change={"algo.lr": 0.5})
+    assert bench.adopt(cfg)["differ"] == ["maddpg/2v1/seed0"]
+    assert "algo.lr: 0.5 there, 0.001 here" in capsys.readouterr().out
+    write_source(drop="eval.video")
+    assert bench.adopt(cfg)["differ"] == ["maddpg/2v1/seed0"] and not in_ledger(here, cell)
+    assert "eval.video: '(absent)' there, False here" in capsys.readouterr().out
+    out = bench.adopt(bench.configure([*argv, "adopt.new_keys=[eval.video]"]))
+    assert out["adopted"] == ["maddpg/2v1/seed0"] and in_ledger(here, cell)
+    info = json.loads((ledger_cell(here, "maddpg", "2v1", 0) / "cell.json").read_text())
+    assert info["adopted_from"] == "smoke/other/2v1/seed0"
+    assert info["code"] == json.loads((there / "cell.json").read_text())["code"]  # the code it ran on
+    assert (ledger_cell(here, "maddpg", "2v1", 0) / "metrics.json").read_bytes() == (
+        there / "metrics.json"
+    ).read_bytes()
+    assert (here / "reference" / "2v1" / "metrics.json").exists()
+    assert bench.adopt(cfg)["in ledger"] == ["maddpg/2v1/seed0"]  # never overwritten
+    bench.main([*argv, "action=status"])
+    assert "1 in the ledger, 0 done here, 0 resumable, 0 failed, 0 pending" in capsys.readouterr().out
+    with pytest.raises(ValueError, match=r"'adopt.groups': \['nope'\] are not groups of preset=smoke"):
+        bench.adopt(bench.configure([*argv, "adopt.groups=[nope:other]"]))
+    with pytest.raises(ValueError, match="is not a results ledger"):
+        bench.adopt(bench.configure([*argv, f"adopt.source={tmp_path}"]))
+    with pytest.raises(ValueError, match=r"action=adopt needs a ledger and adopt\.source"):
+        bench.adopt(bench.configure([*argv, "adopt.source=null"]))

@@ -1,10 +1,13 @@
 preset: confirm
 scenarios:
 - 2v1
+- 4v2
 seeds:
 - 0
 - 1
 - 2
+- 3
+- 4
 seeds_per_scenario: {}
 total_frames: 480000
 budgets:
@@ -18,9 +21,13 @@ study_scenarios:
   diffusion_steps: []
   ablation:
   - 2v1
+  - 4v2
 studies:
   main:
   - sdamarl
+  - matd3
+  - maddpg
+  - dsbm
   diffusion_steps: []
   ablation:
   - sdamarl

@@ -17,6 +17,7 @@ reads ``<cell>``, paths inside the repository are relative to it and any other a
 
     ledger = ledger_folder(cfg)               # None when cfg.ledger is null
     publish(root, ledger, cfg, cells)         # copy the finished cells of the benchmark folder root
+    adopt(source, ledger, cells, groups, resolve)   # copy another ledger's cells that are the same runs
     data = load_ledger(ledger, cfg)           # BenchmarkData of cfg's cells, from the ledger alone
 """
 
@@ -27,7 +28,7 @@ import os
 import re
 import shutil
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,10 +42,12 @@ from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cel
 __all__ = [
     "CELL_FILES",
     "MACHINE_KEYS",
+    "adopt",
     "in_ledger",
     "ledger_cell",
     "ledger_config",
     "ledger_folder",
+    "ledger_run_config",
     "load_ledger",
     "merged_data",
     "neutral",
@@ -55,7 +58,7 @@ __all__ = [
 #: the files of a finished cell that the ledger keeps (those that exist)
 CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json", TRAIN_FILE)
 #: benchmark config keys that say where and how this machine runs, not what a cell is
-MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit")
+MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit", "adopt")
 #: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
 CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished")
 _ABSOLUTE = re.compile(r"(?<![\w.<>-])/[^\s,;:'\"\]]+")
@@ -198,14 +201,8 @@ def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: 
     for name in CELL_FILES:
         if (folder / name).exists():
             shutil.copyfile(folder / name, target / name)
-    run_cfg = OmegaConf.load(folder / "config.yaml")
-    OmegaConf.set_struct(run_cfg, False)
-    for key in ("out_dir", "resume"):  # where this machine kept it
-        if key in run_cfg:
-            run_cfg[key] = None
-    (target / "config.yaml").write_text(
-        OmegaConf.to_yaml(OmegaConf.create(neutral(OmegaConf.to_container(run_cfg), folder)))
-    )
+    run_cfg = ledger_run_config(OmegaConf.to_container(OmegaConf.load(folder / "config.yaml")), folder)
+    (target / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(run_cfg)))
     info = _read(folder / "cell.json")
     kept = {k: info[k] for k in CELL_KEYS if k in info}
     command = list(info.get("command") or ())
@@ -215,6 +212,94 @@ def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: 
         frames=budget(cfg, cell.scenario), command=neutral(command, folder), code=info.get("code") or given
     )
     (target / "cell.json").write_text(json.dumps(kept, indent=2) + "\n")  # last: the cell is done now
+
+
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def ledger_run_config(run_cfg: Any, folder: Path | None = None) -> dict[str, Any]:
+    """A resolved run config as the ledger keeps it (``config.yaml``): ``out_dir`` and ``resume``
+    null, no machine path."""
+    plain = OmegaConf.to_container(run_cfg, resolve=True) if not isinstance(run_cfg, dict) else dict(run_cfg)
+    for key in ("out_dir", "resume"):  # where this machine kept it
+        if key in plain:
+            plain[key] = None
+    return neutral(plain, folder)
+
+
+def adopt(
+    source: str | Path,
+    ledger: str | Path,
+    cells: Sequence[Cell],
+    groups: Mapping[str, str],
+    resolve: Callable[[Cell], Any],
+    new_keys: Sequence[str] = (),
+    log: Callable[[str], None] = print,
+) -> dict[str, list[str]]:
+    """Copy into ``ledger`` each of ``cells`` whose group ``groups`` maps to a group of the ledger
+    ``source`` (``{group here: group there}``) that has the same scenario and seed done, when the
+    two are the same run: the source cell's ``config.yaml`` equals the config this cell resolves to
+    (``resolve(cell)``, a run config), key by key. ``new_keys`` are keys the source's code did not
+    have yet, accepted at this cell's value (the caller has checked that they keep its behaviour);
+    any other difference refuses the cell and names the keys. An adopted ``cell.json`` keeps the
+    source's code and says where it came from (``adopted_from``). Returns ``{"adopted": [...],
+    "in ledger": [...], "not in source": [...], "differ": [...]}``."""
+    source, ledger = Path(source), Path(ledger)
+    if not (source / "benchmark.yaml").exists():
+        raise ValueError(
+            f"bad value for 'adopt.source': {shown(source)} is not a results ledger (no benchmark.yaml)"
+        )
+    out: dict[str, list[str]] = {"adopted": [], "in ledger": [], "not in source": [], "differ": []}
+    for c in cells:
+        if c.group not in groups:
+            continue
+        if in_ledger(ledger, c):
+            out["in ledger"].append(c.name)
+            continue
+        there = ledger_cell(source, groups[c.group], c.scenario, c.seed)
+        if cell_state(there) != "done":
+            out["not in source"].append(c.name)
+            continue
+        old = _flat(OmegaConf.to_container(OmegaConf.load(there / "config.yaml")))
+        new = _flat(ledger_run_config(resolve(c)))
+        missing = object()
+        differ = sorted(
+            k
+            for k in set(old) | set(new)
+            if old.get(k, missing) != new.get(k, missing) and not (k in new_keys and k not in old)
+        )
+        if differ:
+            where = f"{groups[c.group]}/{c.scenario}/seed{c.seed}"
+            keys = ", ".join(
+                f"{k}: {old.get(k, '(absent)')!r} there, {new.get(k, '(absent)')!r} here" for k in differ[:6]
+            )
+            log(f"  not adopted: {c.name} differs from {where} in {keys}")
+            out["differ"].append(c.name)
+            continue
+        target = ledger_cell(ledger, c.group, c.scenario, c.seed)
+        if target.exists():  # a half-written cell of an interrupted adoption
+            shutil.rmtree(target)
+        target.mkdir(parents=True)
+        for name in (*CELL_FILES, "config.yaml"):
+            if (there / name).exists():
+                shutil.copyfile(there / name, target / name)
+        info = _read(there / "cell.json")
+        info["adopted_from"] = f"{source.name}/{groups[c.group]}/{c.scenario}/seed{c.seed}"
+        (target / "cell.json").write_text(json.dumps(info, indent=2) + "\n")  # last: the cell is done now
+        ref = source / "reference" / c.scenario / "metrics.json"
+        if ref.exists() and not (ledger / "reference" / c.scenario / "metrics.json").exists():
+            (ledger / "reference" / c.scenario).mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(ref, ledger / "reference" / c.scenario / "metrics.json")
+        out["adopted"].append(c.name)
+    log(f"ledger {shown(ledger)}: adopted {len(out['adopted'])} cells from {shown(source)}")
+    return out
 
 
 def load_ledger(ledger: str | Path, cfg: DictConfig) -> BenchmarkData:
