@@ -3,14 +3,15 @@
 # factorial's budget and on 4v2 at a budget where MATD3 has learned. Every group at its recipe's
 # defaults (no tuning). The 2v1 cells of SDA-MARL, MATD3 and MADDPG on seeds 0-2 are the factorial's
 # (results/diagnosis), copied with action=adopt (docs/benchmark.md): the same resolved configs.
-# PROVISIONAL 4v2 budget: the standard preset's, until MATD3's measured 4v2 curve (docs/benchmark.md)
-# confirms or replaces it; no 4v2 cell of this preset has run on it yet.
+# The 4v2 budget is where MATD3 has learned on its measured 4v2 curve (docs/benchmark.md, "Budgets
+# from learning curves"): in the standard preset's 1 536 k-frame run (seed 0) MATD3 reaches 69.9 % at
+# 768 k frames, within a point of its final 69.1 %. One seed so far: its seeds 1-2 check it.
 #   python recipes/benchmark.py preset=confirm
 preset: confirm
 scenarios: [2v1, 4v2]
 seeds: [0, 1, 2, 3, 4]
 total_frames: 480000
-budgets: {2v1: 480000, 4v2: 1536000}
+budgets: {2v1: 480000, 4v2: 768000}
 evaluations: 8
 checkpoints: 4
 study_scenarios:

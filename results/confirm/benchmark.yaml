@@ -12,7 +12,7 @@ seeds_per_scenario: {}
 total_frames: 480000
 budgets:
   2v1: 480000
-  4v2: 1536000
+  4v2: 768000
 evaluations: 8
 checkpoints: 4
 overrides: []

@@ -1,0 +1,126 @@
+preset: standard
+scenarios:
+- 2v1
+- 4v2
+- 6v2
+- 8v3
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+seeds_per_scenario: {}
+total_frames: 1024000
+budgets:
+  2v1: 1024000
+  4v2: 1536000
+  6v2: 2048000
+  8v3: 2048000
+evaluations: 20
+checkpoints: 8
+overrides: []
+algorithm_overrides: {}
+study_scenarios:
+  diffusion_steps:
+  - 2v1
+  - 4v2
+  ablation:
+  - 2v1
+  - 4v2
+studies:
+  main:
+  - sdamarl
+  - dsbm
+  - ma_a3c
+  - mappo
+  - masac
+  - maac
+  - matd3
+  - maddpg
+  diffusion_steps:
+  - sdamarl
+  - sdamarl_T10
+  - sdamarl_T20
+  - sdamarl_T50
+  ablation:
+  - sdamarl
+  - sdamarl_no_diffusion
+  - sdamarl_no_supervision
+  - sdamarl_no_bc
+groups:
+  sdamarl:
+    label: SDA-MARL
+    algorithm: sdamarl
+    params:
+      diffusion_steps: 5
+  dsbm:
+    label: DSBM
+    algorithm: dsbm
+  ma_a3c:
+    label: MA-A3C
+    algorithm: ma_a3c
+  mappo:
+    label: MAPPO
+    algorithm: mappo
+  masac:
+    label: MASAC
+    algorithm: masac
+  maac:
+    label: MAAC
+    algorithm: maac
+  matd3:
+    label: MATD3
+    algorithm: matd3
+  maddpg:
+    label: MADDPG
+    algorithm: maddpg
+  sdamarl_T10:
+    label: SDA-MARL T=10
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=10
+    params:
+      diffusion_steps: 10
+  sdamarl_T20:
+    label: SDA-MARL T=20
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=20
+    params:
+      diffusion_steps: 20
+  sdamarl_T50:
+    label: SDA-MARL T=50
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion_steps=50
+    params:
+      diffusion_steps: 50
+  sdamarl_no_diffusion:
+    label: w/o diffusion
+    algorithm: sdamarl
+    overrides:
+    - algo.diffusion=false
+  sdamarl_no_supervision:
+    label: w/o supervision
+    algorithm: sdamarl
+    overrides:
+    - algo.supervised=false
+  sdamarl_no_bc:
+    label: w/o BC term
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_weight=0.0
+robustness:
+  current:
+  - 0.0
+  - 0.5
+  - 1.0
+  - 2.0
+  - 3.0
+  sonar_noise:
+  - 2.0
+  episodes: 64
+phases:
+  group: sdamarl
+  scenario: 4v2
