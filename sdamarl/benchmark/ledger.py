@@ -38,6 +38,7 @@ from sdamarl.benchmark.cells import REPO, Cell, cell_state
 from sdamarl.benchmark.diagnosis import TRAIN_FILE, train_summary
 from sdamarl.benchmark.provenance import code_version
 from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
+from sdamarl.loggers import flat_hparams
 
 __all__ = [
     "CELL_FILES",
@@ -214,16 +215,6 @@ def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: 
     (target / "cell.json").write_text(json.dumps(kept, indent=2) + "\n")  # last: the cell is done now
 
 
-def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def ledger_run_config(run_cfg: Any, folder: Path | None = None) -> dict[str, Any]:
     """A resolved run config as the ledger keeps it (``config.yaml``): ``out_dir`` and ``resume``
     null, no machine path."""
@@ -267,8 +258,8 @@ def adopt(
         if cell_state(there) != "done":
             out["not in source"].append(c.name)
             continue
-        old = _flat(OmegaConf.to_container(OmegaConf.load(there / "config.yaml")))
-        new = _flat(ledger_run_config(resolve(c)))
+        old = flat_hparams(OmegaConf.load(there / "config.yaml"))  # {"algo.lr": 0.001, ...}
+        new = flat_hparams(ledger_run_config(resolve(c)))
         missing = object()
         differ = sorted(
             k
