@@ -59,7 +59,7 @@ def test_the_table_gives_the_seed_mean_curve_its_gain_and_where_it_is_flat():
     a1 = [0.0, 0.0, 0.0, 0.2, 0.4, 0.6, 0.6, 0.6, 0.6, 0.8]
     b0 = [0.1 * i for i in range(10)]
     data = _data([_record("a", 0, a0), _record("a", 1, a1), _record("b", 0, b0)])
-    frames, mean = seed_mean_curve(data.cells("a", "2v1"), "tracking_accuracy")
+    frames, mean = seed_mean_curve([r.curve for r in data.cells("a", "2v1")], "tracking_accuracy")
     assert frames == FRAMES and mean[-1] == pytest.approx(0.7) and mean[4] == pytest.approx(0.4)
     rows = budget_table(data, ["a", "b", "nope"], ["2v1"]).splitlines()
     assert len(rows) == 4  # header, rule, a, b: a group without cells is left out

@@ -28,12 +28,12 @@ budget chosen from it is confirmed by the cells run at that budget.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from sdamarl.benchmark.records import BenchmarkData, CellRecord
+from sdamarl.benchmark.records import BenchmarkData
 from sdamarl.benchmark.stats import mean_sd
 
 __all__ = ["TOLERANCE", "WINDOW", "budget_table", "flat_from", "gain_over_last_fifth", "seed_mean_curve"]
@@ -85,10 +85,12 @@ def flat_from(
     return flat
 
 
-def seed_mean_curve(records: Sequence[CellRecord], metric: str) -> tuple[list[float], list[float]]:
-    """The frames and the mean over ``records`` (finished cells of one group and scenario) of
-    ``metric`` at each evaluation, over the evaluations every cell has."""
-    curves = [r.curve for r in records if r.curve]
+def seed_mean_curve(
+    curves: Sequence[Sequence[Mapping[str, float]]], metric: str
+) -> tuple[list[float], list[float]]:
+    """The frames and the mean over ``curves`` (the ``curve.json`` of each seed of one group and
+    scenario) of ``metric`` at each evaluation, over the evaluations every curve has."""
+    curves = [c for c in curves if c]
     if not curves:
         raise ValueError("no finished cell with a curve")
     points = min(len(c) for c in curves)
@@ -116,7 +118,7 @@ def budget_table(
             done = [r for r in data.cells(group, scenario) if r.curve]
             if not done:
                 continue
-            frames, values = seed_mean_curve(done, metric)
+            frames, values = seed_mean_curve([r.curve for r in done], metric)
             m, sd = mean_sd([r.score(metric) for r in done])
             smooth = _smoothed(values, WINDOW)
             at = [float(np.interp(q * frames[-1], frames, smooth)) for q in (0.2, 0.4, 0.6, 0.8, 1.0)]

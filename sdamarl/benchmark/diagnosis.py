@@ -22,6 +22,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from sdamarl.benchmark.curves import seed_mean_curve
 from sdamarl.benchmark.stats import mean_sd, probability_of_improvement
 
 __all__ = [
@@ -174,14 +175,13 @@ def curve_table(
     if not curves:
         raise ValueError(f"no finished cell of {list(groups)} on {scenario} in {root}")
     points = min(len(c) for cs in curves.values() for c in cs)
-    frames = [next(iter(curves.values()))[0][i]["frames"] for i in range(points)]
+    means = {g: seed_mean_curve([c[:points] for c in cs], metric) for g, cs in curves.items()}
+    frames = next(iter(means.values()))[0]
     head = ["arm", *(f"{f / 1000:.0f} k" for f in frames), "seeds"]
     rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    for g, cs in curves.items():
-        means = [sum(c[i][metric] for c in cs) / len(cs) for i in range(points)]
-        rows.append(
-            "| " + " | ".join([labels.get(g, g), *(f"{100 * m:.1f}" for m in means), str(len(cs))]) + " |"
-        )
+    for g, (_, values) in means.items():
+        cells = [labels.get(g, g), *(f"{100 * m:.1f}" for m in values), str(len(curves[g]))]
+        rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 
