@@ -35,6 +35,9 @@ algo:
   ema_interval: 5        # I_ema: updates between EMA steps
   ema_start: 200         # hard-copy the EMA net until this many diffusion updates; BC starts then
   ema_horizon: null      # EMA time constant in diffusion updates (decay exp(-ema_interval / H)); null: ema_decay
+  critic_batch: replay   # the normal agents' critic learns from: replay (both sources, the actors' batch;
+                         #   Alg. 3 line 16) | interaction (source 0 only: the labelled rows reach the
+                         #   actors and their BC term, not the critic's TD loss; beyond the paper, a probe)
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.trainer.register_loss
   critic_loss: twin_q

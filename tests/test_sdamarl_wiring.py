@@ -415,3 +415,38 @@ def test_diffusion_bc_fits_a_labelled_dataset():
     after = error()
     print(f"BC action error: untrained {before:.3f}, trained {after:.3f}")
     assert after < 0.1 * before and after < 0.2
+
+
+# ------------------------------------------------------------------------------------ algo.critic_batch
+def _seen_by(loss, seen: list) -> None:
+    original = loss.forward
+    loss.forward = lambda td, **kw: (seen.append(td.get("source").clone()), original(td, **kw))[1]
+
+
+@pytest.mark.parametrize("critic_batch", ["replay", "interaction"])
+def test_critic_batch_interaction_keeps_source_one_out_of_the_critic_only(critic_batch):
+    """``algo.critic_batch=interaction``: the critic's TD loss sees source-0 rows only, on a draw of
+    its own; the actor still reads both sources. ``replay`` (line 16): both read one batch."""
+    run = _Run(f"algo.critic_batch={critic_batch}")
+    critic_seen, actor_seen = [], []
+    _seen_by(run.algo.critic_loss, critic_seen)
+    _seen_by(run.algo.actor_loss, actor_seen)
+    for _ in range(4):
+        run.update()
+    assert len(critic_seen) == len(actor_seen) == 4
+    actor_rows = torch.cat(actor_seen)
+    critic_rows = torch.cat(critic_seen)
+    assert (actor_rows == 1).any()  # 32 of 96 stored rows are source 1: the actors draw them
+    if critic_batch == "interaction":
+        assert (critic_rows == 0).all()
+    else:
+        for c, a in zip(critic_seen, actor_seen, strict=True):
+            assert torch.equal(c, a)  # one shared batch
+        assert (critic_rows == 1).any()
+
+
+def test_critic_batch_rejects_an_unknown_value():
+    cfg = _cfg("algo.critic_batch=harvested")
+    env = make_env({"scenario": "2v1", "n_obstacles": 0, "compile_physics": False}, 2, seed=0)
+    with pytest.raises(ValueError, match=r"critic_batch.*'harvested'.*replay.*interaction"):
+        SDAMARL(cfg, env)

@@ -32,6 +32,10 @@ studies:
   - maddpg
   - matd3
   - sdamarl_stored_twin
+  - sdamarl_stored_twin_no_bc
+  - sdamarl_stored_twin_no_supervision
+  - sdamarl_critic_interaction
+  - sdamarl_no_bc_critic_interaction
   diffusion_steps: []
   ablation: []
 groups:
@@ -161,6 +165,37 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - labels.hold=true
+  sdamarl_stored_twin_no_bc:
+    label: new default w/o BC term
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.bc_weight=0.0
+  sdamarl_stored_twin_no_supervision:
+    label: new default w/o supervision
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.supervised=false
+  sdamarl_critic_interaction:
+    label: new default
+    critic on source 0: null
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.critic_batch=interaction
+  sdamarl_no_bc_critic_interaction:
+    label: new default w/o BC term
+    critic on source 0: null
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.bc_weight=0.0
+    - algo.critic_batch=interaction
 robustness:
   current:
   - 0.0

@@ -85,6 +85,11 @@ __all__ = [
 BASES = ("maddpg", "matd3", "twin")
 #: ``algo.harvest``: who produces source 1 (Algorithm 2: the diffusion policy acting in the world).
 HARVEST_MODES = ("diffusion", "behaviour")
+#: ``algo.critic_batch``: the normal agents' critic batch. ``replay``: both sources, the actor's batch
+#: (Alg. 3 line 16); ``interaction``: source 0 only, a draw of its own (the harvested rows reach the
+#: actors' batch, and so the BC term, but never the critic's TD loss: beyond the paper, a probe of
+#: what the labelled rows do to the critic, docs/sdamarl_diagnosis.md).
+CRITIC_BATCHES = ("replay", "interaction")
 
 
 def base_settings(algo: DictConfig) -> dict[str, Any]:
@@ -323,6 +328,7 @@ class SDAMARL(OffPolicyAlgorithm):
         "harvest.sampler": SAMPLERS,
         "algo.q_head": ("first", "min", "mean"),
         "algo.bc_target": BC_TARGETS,
+        "algo.critic_batch": CRITIC_BATCHES,
     }
 
     @classmethod
@@ -385,6 +391,7 @@ class SDAMARL(OffPolicyAlgorithm):
                 critic_lr,
                 objective_keys(self.critic_loss, "critic"),
                 priorities=True,
+                batch=str(a.critic_batch),
             ),  # line 14-15: eq27, eq29
             self._step(
                 "actor",
@@ -475,6 +482,7 @@ class SDAMARL(OffPolicyAlgorithm):
         bs = self.algo.batch_size
         return {
             "replay": lambda: rb.sample(bs),  # line 16: both sources
+            "interaction": lambda: rb.sample_source(0, bs),  # algo.critic_batch=interaction
             "harvested": lambda: rb.sample_harvested(bs),  # line 17: source 1
             "mixed": lambda: rb.sample(bs),  # supervised=false: a draw of its own
         }
