@@ -26,7 +26,15 @@ import pytest
 from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
-from sdamarl.benchmark.ledger import in_ledger, ledger_cell, ledger_run_config, load_ledger, neutral, publish
+from sdamarl.benchmark.ledger import (
+    in_ledger,
+    ledger_cell,
+    ledger_config,
+    ledger_run_config,
+    load_ledger,
+    neutral,
+    publish,
+)
 from sdamarl.benchmark.provenance import code_version, is_older, newest, resumed_on
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
 from tests.recipe_runs import ROOT, load_recipe
@@ -277,6 +285,33 @@ def test_publish_round_trip_keeps_the_small_files_and_no_machine_paths(tmp_path)
     )
     assert rec.score("tracking_accuracy") == 0.15 and rec.wall_s == 12.5 and rec.code == code
     assert publish(root, ledger, cfg, cells)["in ledger"] == ["maddpg/2v1/seed0"]  # published once
+
+
+def test_a_run_of_a_few_cells_never_shrinks_the_ledgers_selection(tmp_path):
+    """Publishing from a run that selects one study, one group or one seed keeps what the ledger's
+    benchmark.yaml already names (the union, saved items first), so the ledger still says it holds
+    the whole preset; a new group or seed is added."""
+    full = bench.configure(["preset=smoke", f"ledger={tmp_path / 'ledger'}"])
+    root, ledger = tmp_path / "bench", tmp_path / "ledger" / "smoke"
+    code = code_version(REPO) or {"commit": "f" * 40, "commit_time": "2026-12-01T00:00:00+00:00", "code": "x"}
+    publish(root, ledger, full, [])
+    as_full = OmegaConf.load(ledger / "benchmark.yaml")
+    assert as_full == ledger_config(full)
+    one = _one_cell_cfg(tmp_path, "seeds=[7]")
+    _fake_cell(root, seed=7, code=code)
+    assert publish(root, ledger, one, plan_cells(one))["published"] == ["maddpg/2v1/seed7"]
+    saved = OmegaConf.load(ledger / "benchmark.yaml")
+    assert list(saved.studies.main) == list(full.studies.main)  # not [maddpg]
+    assert list(saved.studies.ablation) == list(full.studies.ablation)  # not []
+    assert list(saved.seeds) == [*full.seeds, 7]
+    assert set(saved.groups) == set(full.groups)
+    # the union of two partial selections, in the order they came
+    other = tmp_path / "other" / "smoke"
+    publish(root, other, one, [])
+    publish(root, other, _one_cell_cfg(tmp_path, "studies.main=[matd3]", "seeds=[1]"), [])
+    both = OmegaConf.load(other / "benchmark.yaml")
+    assert list(both.studies.main) == ["maddpg", "matd3"] and list(both.seeds) == [7, 1]
+    assert list(both.studies.ablation) == []
 
 
 def test_publish_of_cells_without_a_commit_needs_one(tmp_path):

@@ -43,6 +43,7 @@ from sdamarl.loggers import flat_hparams
 __all__ = [
     "CELL_FILES",
     "MACHINE_KEYS",
+    "SELECTION_KEYS",
     "adopt",
     "in_ledger",
     "ledger_cell",
@@ -60,6 +61,8 @@ __all__ = [
 CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json", TRAIN_FILE)
 #: benchmark config keys that say where and how this machine runs, not what a cell is
 MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit", "adopt")
+#: what a run selects of a preset: a ledger's ``benchmark.yaml`` holds the union over its runs
+SELECTION_KEYS = ("scenarios", "seeds", "seeds_per_scenario", "studies", "study_scenarios", "groups")
 #: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
 CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished")
 _ABSOLUTE = re.compile(r"(?<![\w.<>-])/[^\s,;:'\"\]]+")
@@ -84,10 +87,36 @@ def in_ledger(ledger: str | Path, cell: Cell) -> bool:
     return cell_state(folder) == "done"
 
 
-def ledger_config(cfg: DictConfig) -> DictConfig:
-    """``cfg`` without :data:`MACHINE_KEYS`: what the ledger's ``benchmark.yaml`` holds."""
+def ledger_config(cfg: DictConfig, saved: DictConfig | None = None) -> DictConfig:
+    """``cfg`` without :data:`MACHINE_KEYS`: what the ledger's ``benchmark.yaml`` holds.
+
+    With ``saved`` (the ledger's current ``benchmark.yaml``), the selection is the union of the
+    saved one and ``cfg``'s (:data:`SELECTION_KEYS`, the saved items first): a run of a few studies,
+    groups, seeds or scenarios into a ledger never shrinks what it says the ledger holds. The cell
+    definitions (budgets, overrides...) are ``cfg``'s; the caller has checked that they are the
+    saved ones (``frozen_changes``)."""
     plain = OmegaConf.to_container(cfg, resolve=True)
-    return OmegaConf.create({k: v for k, v in plain.items() if k not in MACHINE_KEYS})
+    out = {k: v for k, v in plain.items() if k not in MACHINE_KEYS}
+    if saved is not None:
+        old = OmegaConf.to_container(saved, resolve=True)
+        for key in SELECTION_KEYS:
+            if key in old or key in out:
+                out[key] = _union(old.get(key), out.get(key))
+    return OmegaConf.create(out)
+
+
+def _union(old: Any, new: Any) -> Any:
+    """Lists: ``old``'s items, then ``new``'s that it lacks; mappings: per key, recursively (a
+    non-list, non-mapping value is ``new``'s where it has one)."""
+    if old is None:
+        return new
+    if new is None:
+        return old
+    if isinstance(old, list) and isinstance(new, list):
+        return [*old, *(x for x in new if x not in old)]
+    if isinstance(old, dict) and isinstance(new, dict):
+        return {k: _union(old.get(k), new.get(k)) for k in dict.fromkeys([*old, *new])}
+    return new
 
 
 def neutral(value: Any, folder: Path | None = None) -> Any:
@@ -138,7 +167,8 @@ def publish(
 ) -> dict[str, list[str]]:
     """Copy each of ``cells`` that is done in the benchmark folder ``root`` and not yet in the
     ledger into it, with the reference rows the ledger lacks; write the ledger's
-    ``benchmark.yaml``. Returns ``{"published": [...], "in ledger": [...], "not done": [...]}``.
+    ``benchmark.yaml`` (the union of its saved selection and ``cfg``'s: :func:`ledger_config`).
+    Returns ``{"published": [...], "in ledger": [...], "not done": [...]}``.
 
     A cell records the code it ran on (``cell.json``'s ``code``); for a folder made before that,
     ``commit`` (a sha) is the commit its cells ran on. Without either, nothing is published and a
@@ -170,7 +200,8 @@ def publish(
             f"{len(unknown)} finished cells record no commit (they ran before cells recorded one), e.g. "
             f"{unknown[:3]}: give the commit they ran on, commit=<sha>"
         )
-    _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg)))
+    saved = OmegaConf.load(ledger / "benchmark.yaml") if (ledger / "benchmark.yaml").exists() else None
+    _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg, saved)))
     for c in todo:
         _publish_cell(root, ledger, cfg, c, given)
         out["published"].append(c.name)
