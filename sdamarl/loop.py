@@ -36,7 +36,7 @@ from sdamarl.collect import make_env
 from sdamarl.config import check_choices, load_config, run_dir, save_config
 from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
 from sdamarl.learner import mean_logs
-from sdamarl.loggers import LOGGER_BACKENDS, make_logger, progress_bar
+from sdamarl.loggers import LOGGER_BACKENDS, flat_hparams, make_logger, progress_bar
 from sdamarl.video import EvalFilm
 
 __all__ = ["COMMON_CHOICES", "LAST_K", "RESUME_KEYS", "Run", "configure", "recipe", "train"]
@@ -82,6 +82,10 @@ def configure(spec: str | Path | type[Algorithm], argv: Sequence[str]) -> DictCo
         if not (folder / "config.yaml").exists():
             raise ValueError(f"bad value for 'resume': {str(folder)!r} is not a run folder (no config.yaml)")
         saved = OmegaConf.load(folder / "config.yaml")
+        added = keys_added_since(saved, cfg)
+        if added:  # keys the code gained after the run started: at their defaults (the old behaviour)
+            print(f"resuming {folder.name}: keys added since it started take their defaults: {added}")
+            saved = OmegaConf.merge(cfg, saved)
         saved.stop_at = None
         for arg in argv:
             key = arg.split("=", 1)[0]
@@ -92,6 +96,14 @@ def configure(spec: str | Path | type[Algorithm], argv: Sequence[str]) -> DictCo
         cfg = saved
     check_config(cfg, cls)
     return cfg
+
+
+def keys_added_since(saved: DictConfig, cfg: DictConfig) -> list[str]:
+    """The dotted keys of ``cfg`` (the recipe's config now) that the saved config of a run lacks:
+    keys added to the code after the run started. A new key's default keeps the earlier behaviour
+    (the project's rule for new switches), so a resumed run takes it and continues as it ran."""
+    have = set(flat_hparams(OmegaConf.to_container(saved, resolve=False)))
+    return sorted(k for k in flat_hparams(OmegaConf.to_container(cfg, resolve=False)) if k not in have)
 
 
 def check_config(cfg: DictConfig, cls: type[Algorithm]) -> None:

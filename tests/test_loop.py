@@ -69,6 +69,27 @@ def test_resume_equals_uninterrupted(tmp_path, swap):
         assert torch.equal(pa[k], pb[k]), k
 
 
+def test_a_run_saved_before_a_key_existed_resumes_with_its_default(tmp_path, capsys):
+    """A checkpointed run whose config.yaml predates keys added since (here algo.critic_batch and
+    algo.lr_scale, removed from it) resumes with those keys at their defaults, says so, and equals
+    the uninterrupted run; a key the run saved keeps the run's value (not today's default)."""
+    from omegaconf import OmegaConf
+
+    straight, _ = _run(tmp_path, "straight", "algo.bc_target=diffusion")
+    stopped, b = _run(tmp_path, "stopped", "stop_at=200", "algo.bc_target=diffusion")
+    saved = OmegaConf.load(b / "config.yaml")
+    del saved.algo["critic_batch"], saved.algo["lr_scale"]
+    OmegaConf.save(saved, b / "config.yaml")
+    cfg = sdamarl_recipe.configure([f"resume={b}"])
+    assert cfg.algo.critic_batch == "replay" and cfg.algo.lr_scale == 1.0
+    assert cfg.algo.bc_target == "diffusion"  # the run's own value, not the recipe's default (stored)
+    assert "keys added since it started take their defaults: ['algo.critic_batch', 'algo.lr_scale']" in (
+        capsys.readouterr().out
+    )
+    resumed = sdamarl_recipe.main([f"resume={b}", "logger.progress=false"])
+    assert flat(resumed) == pytest.approx(flat(straight), nan_ok=True, rel=0, abs=0)
+
+
 @pytest.mark.parametrize(
     "extra",
     [
