@@ -76,7 +76,7 @@ def test_a_run_saved_before_a_key_existed_resumes_with_its_default(tmp_path, cap
     from omegaconf import OmegaConf
 
     straight, _ = _run(tmp_path, "straight", "algo.bc_target=diffusion")
-    stopped, b = _run(tmp_path, "stopped", "stop_at=200", "algo.bc_target=diffusion")
+    _, b = _run(tmp_path, "stopped", "stop_at=200", "algo.bc_target=diffusion")
     saved = OmegaConf.load(b / "config.yaml")
     del saved.algo["critic_batch"], saved.algo["lr_scale"]
     OmegaConf.save(saved, b / "config.yaml")
