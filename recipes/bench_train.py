@@ -158,7 +158,9 @@ def main(argv: list[str] | None = None) -> None:
         )
         for t in args.steps
     ]
-    print(f"{torch.get_num_threads()} threads, {args.frames} timed frames per variant, overrides: {extra}")
+    threads = next((o.split("=", 1)[1] for o in reversed(extra) if o.startswith("threads=")), None)
+    threads = threads or torch.get_num_threads()  # a threads= override applies when each variant's run starts
+    print(f"{threads} threads, {args.frames} timed frames per variant, overrides: {extra}")
     cols = (
         "variant",
         "frames/s",
