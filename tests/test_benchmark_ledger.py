@@ -410,8 +410,9 @@ def test_every_committed_ledger_holds_its_preset_as_committed(ledger):
         assert info["status"] == "done" and len(info["code"]["commit"]) == 40, cell
         assert (cell / "metrics.json").exists() and (cell / "config.yaml").exists(), cell
     for path in (ROOT / "results" / ledger).rglob("*"):
-        if path.is_file():
-            assert path.stat().st_size < 64_000 and neutral(path.read_text()) == path.read_text(), path
+        if path.is_file():  # Fig. 7's episode: every body's track (4v2 ~80 kB, 8v3 about twice)
+            limit = 200_000 if path.name == "phases.json" else 64_000
+            assert path.stat().st_size < limit and neutral(path.read_text()) == path.read_text(), path
 
 
 def _report(out_dir: Path, ledger: Path | None = None, docs: Path | None = None) -> Path:
