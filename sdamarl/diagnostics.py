@@ -9,6 +9,9 @@
 - :func:`source_share` — share of a sampled batch drawn from one replay source.
 - :func:`ema_snapshot_weight`, :func:`ema_decay_for_horizon`, :func:`ema_horizon` — the EMA
   schedule (Alg. 3 lines 18–20) as weights and time constants in updates.
+- :func:`discounted_returns`, :func:`return_horizon`, :func:`critic_return_bias` — how far a
+  critic's Q(s_t, π(s_t)) is from the discounted return G_t its policy earned from s_t
+  (``recipes/critic_bias.py``: what the labelled source-1 rows do to the critic).
 
 None of them changes a parameter, a ``.grad``, an optimiser or the global RNG: computing them
 leaves training bit-identical (what each consumes is said in its docstring).
@@ -28,11 +31,14 @@ from sdamarl.diffusion import SAMPLERS, DiffusionActor, DiffusionPolicy
 
 __all__ = [
     "bc_q_gradient_stats",
+    "critic_return_bias",
+    "discounted_returns",
     "ema_decay_for_horizon",
     "ema_horizon",
     "ema_online_distance",
     "ema_snapshot_weight",
     "q_prefers_share",
+    "return_horizon",
     "source_share",
 ]
 
@@ -234,3 +240,90 @@ def ema_horizon(decay: float, interval: int = 1) -> float:
     if decay == 0.0:
         return 0.0
     return math.inf if decay == 1.0 else -interval / math.log(decay)
+
+
+def _check_gamma(gamma: float) -> float:
+    if isinstance(gamma, bool) or not isinstance(gamma, int | float) or not (0.0 <= gamma < 1.0):
+        raise ValueError(f"gamma must be a number in [0, 1), got {gamma!r}")
+    return float(gamma)
+
+
+@torch.no_grad()
+def discounted_returns(reward: Tensor, gamma: float, dim: int = 1) -> Tensor:
+    r"""Discounted return to the end of the rollout along ``dim`` (time):
+    :math:`G_t = \sum_{k=0}^{T-1-t} \gamma^k r_{t+k}`, by :math:`G_t = r_t + \gamma G_{t+1}`
+    backwards from :math:`G_{T-1} = r_{T-1}`.
+
+    The rollout is cut at T (nothing is bootstrapped), so G_t misses at most
+    :math:`\gamma^{T-t} \max|r| / (1 - \gamma)`: read only the rows :func:`return_horizon` leaves.
+    Same shape as ``reward``.
+    """
+    gamma = _check_gamma(gamma)
+    r = reward.movedim(dim, 0)
+    out = torch.empty_like(r)
+    acc = torch.zeros_like(r[0])
+    for t in range(r.shape[0] - 1, -1, -1):  # over time, after the rollout (not an env step)
+        acc = r[t] + gamma * acc
+        out[t] = acc
+    return out.movedim(0, dim)
+
+
+def return_horizon(gamma: float, tol: float = 0.01) -> int:
+    r"""Steps H after which the discount weight is at most ``tol``: the smallest H with
+    :math:`\gamma^H \le` ``tol`` (γ = 0.95, tol = 0.01: H = 90). A return cut H or more steps after
+    t misses at most ``tol`` × max|r| / (1 − γ)."""
+    gamma = _check_gamma(gamma)
+    if isinstance(tol, bool) or not isinstance(tol, int | float) or not (0.0 < tol < 1.0):
+        raise ValueError(f"tol must be a number in (0, 1), got {tol!r}")
+    return 0 if gamma == 0.0 else math.ceil(math.log(tol) / math.log(gamma) - 1e-9)
+
+
+@torch.no_grad()
+def critic_return_bias(q: Tensor, reward: Tensor, gamma: float, tol: float = 0.01) -> dict[str, float]:
+    r"""How far a critic is from the returns its policy earns on one rollout per world.
+
+    ``q`` ``[B, T, N, K]`` is Q_k(s_t, π(s_t)) of each head k along the rollout that ``reward``
+    ``[B, T, N, 1]`` (each agent's reward r_{t+1}) came from. With :math:`G_t` from
+    :func:`discounted_returns` and H = :func:`return_horizon` (γ, ``tol``), over the rows
+    t < T − H of every world and agent:
+
+    - ``q_mean``: mean over heads of mean Q; ``q_min_mean``: mean of min_k Q (the clipped target);
+    - ``return_mean``: mean G;
+    - ``bias``: mean(min_k Q − G) (> 0: the critic overestimates), ``bias_mean_head``: mean over
+      heads of mean(Q_k − G), ``relative_bias``: ``bias`` / mean|G|;
+    - ``corr``: Pearson correlation of min_k Q and G across rows (does it rank states right);
+    - ``rows``: how many (world, step, agent) rows, ``horizon``: H.
+
+    Raises when T ≤ H (no row has a return the cut leaves within ``tol``).
+    """
+    if q.dim() != 4 or reward.dim() != 4 or q.shape[:3] != reward.shape[:3] or reward.shape[-1] != 1:
+        raise ValueError(
+            f"q must be [B, T, N, K] and reward [B, T, N, 1] with the same B, T, N; got "
+            f"{tuple(q.shape)} and {tuple(reward.shape)}"
+        )
+    h = return_horizon(gamma, tol)
+    steps = q.shape[1]
+    if steps <= h:
+        raise ValueError(
+            f"a rollout of {steps} steps has no row {h} steps before its end (gamma {gamma}, tol {tol})"
+        )
+    g = discounted_returns(reward, gamma)[:, : steps - h]
+    qv = q[:, : steps - h]
+    q_min = qv.min(dim=-1, keepdim=True).values
+    x, y = q_min.flatten().double(), g.flatten().double()
+    xc, yc = x - x.mean(), y - y.mean()
+    denom = xc.norm() * yc.norm()
+    corr = (xc @ yc / denom).item() if denom > 0 else math.nan
+    bias = (q_min - g).mean().item()
+    g_abs = g.abs().mean().item()
+    return {
+        "q_mean": qv.mean().item(),
+        "q_min_mean": q_min.mean().item(),
+        "return_mean": g.mean().item(),
+        "bias": bias,
+        "bias_mean_head": (qv - g).mean().item(),
+        "relative_bias": bias / g_abs if g_abs > 0 else math.nan,
+        "corr": corr,
+        "rows": int(g.numel()),
+        "horizon": h,
+    }

@@ -81,11 +81,7 @@ def configure(spec: str | Path | type[Algorithm], argv: Sequence[str]) -> DictCo
         folder = Path(cfg.resume)
         if not (folder / "config.yaml").exists():
             raise ValueError(f"bad value for 'resume': {str(folder)!r} is not a run folder (no config.yaml)")
-        saved = OmegaConf.load(folder / "config.yaml")
-        added = keys_added_since(saved, cfg)
-        if added:  # keys the code gained after the run started: at their defaults (the old behaviour)
-            print(f"resuming {folder.name}: keys added since it started take their defaults: {added}")
-            saved = OmegaConf.merge(cfg, saved)
+        saved = with_keys_added_since(OmegaConf.load(folder / "config.yaml"), cfg, f"resuming {folder.name}")
         saved.stop_at = None
         for arg in argv:
             key = arg.split("=", 1)[0]
@@ -104,6 +100,27 @@ def keys_added_since(saved: DictConfig, cfg: DictConfig) -> list[str]:
     (the project's rule for new switches), so a resumed run takes it and continues as it ran."""
     have = set(flat_hparams(OmegaConf.to_container(saved, resolve=False)))
     return sorted(k for k in flat_hparams(OmegaConf.to_container(cfg, resolve=False)) if k not in have)
+
+
+def with_keys_added_since(saved: DictConfig, cfg: DictConfig, what: str) -> DictConfig:
+    """``saved`` with the :func:`keys_added_since` it at their values in ``cfg`` (the defaults: the
+    old behaviour), printing them after ``what``; ``saved`` itself when it lacks none."""
+    added = keys_added_since(saved, cfg)
+    if not added:
+        return saved
+    print(f"{what}: keys added since it started take their defaults: {added}")
+    return OmegaConf.merge(cfg, saved)
+
+
+def saved_run_config(folder: str | Path) -> DictConfig:
+    """A run folder's ``config.yaml`` as its algorithm reads it today: with the keys the code gained
+    since the run started at their defaults (:func:`with_keys_added_since`), so a tool can rebuild
+    a run saved by an older commit (``sdamarl.runs.load_run``)."""
+    folder = Path(folder)
+    saved = OmegaConf.load(folder / "config.yaml")
+    cls = get_algorithm(saved.get("algorithm") or "sdamarl")
+    now = load_config(cls.config_path(), [], defaults="defaults.yaml")
+    return with_keys_added_since(saved, now, f"loading {folder.name}")
 
 
 def check_config(cfg: DictConfig, cls: type[Algorithm]) -> None:

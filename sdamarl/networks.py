@@ -36,6 +36,7 @@ __all__ = [
     "make_twin_critic",
     "make_value_network",
     "q_values",
+    "trained_q_values",
 ]
 
 
@@ -281,6 +282,15 @@ def q_values(critic: TensorDictModule, observation: Tensor, action: Tensor) -> T
     return critic(td).get(critic.out_keys[0])
 
 
+def _trained_copies(loss: nn.Module, network: str) -> tuple[nn.Module, list]:
+    """``(module, [params of each copy])`` of the critic ``loss`` trains as ``<network>_params``:
+    one copy, or the stacked copies of TorchRL's ``TD3Loss``/``SACLoss`` (a leading batch dim)."""
+    p = getattr(loss, f"{network}_params", None)
+    if p is None:
+        raise ValueError(f"{type(loss).__name__} has no {network}_params (is {network!r} its critic?)")
+    return getattr(loss, network), [p[i] for i in range(p.batch_size[0])] if p.batch_dims else [p]
+
+
 class _CriticView(nn.Module):
     """Q_1 of the (possibly copied) critic parameters a loss module trains; no parameters of its own."""
 
@@ -290,11 +300,29 @@ class _CriticView(nn.Module):
         self.network, self.index = network, index
 
     def forward(self, observation: Tensor, action: Tensor) -> Tensor:
-        loss = self.__dict__["_loss"]
-        p = getattr(loss, f"{self.network}_params")
-        net = getattr(loss, self.network)
-        with (p[self.index] if p.batch_dims else p).to_module(net):
+        net, copies = _trained_copies(self.__dict__["_loss"], self.network)
+        with copies[self.index].to_module(net):
             return q_values(net, observation, action)[..., :1]
+
+
+def trained_q_values(
+    loss: nn.Module, observation: Tensor, action: Tensor, network: str | None = None
+) -> Tensor:
+    """Every head of every copy of the critic a loss module trains, ``[*B, N, K]`` (K = heads ×
+    copies, copy-major): Q of :class:`~sdamarl.losses.TwinQLoss` (its heads), of TorchRL's
+    ``DDPGLoss`` (``value_network``, one head) and of ``TD3Loss``/``SACLoss`` (their stacked
+    copies). ``network`` defaults to ``"qvalue_network"`` when the loss has one, else
+    ``"value_network"``. A state-value critic (no action input) is refused."""
+    if network is None:
+        network = "qvalue_network" if hasattr(loss, "qvalue_network_params") else "value_network"
+    net, copies = _trained_copies(loss, network)
+    if len(net.in_keys) < 2:
+        raise ValueError(f"{type(loss).__name__}.{network} reads {net.in_keys}: a state value, not Q(s, a)")
+    out = []
+    for params in copies:
+        with params.to_module(net):
+            out.append(q_values(net, observation, action))
+    return torch.cat(out, dim=-1)
 
 
 def critic_view(

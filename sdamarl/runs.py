@@ -26,13 +26,16 @@ from envs import AUVTrackingEnv
 from sdamarl.algorithms import get_algorithm
 from sdamarl.checkpoint import load_checkpoint
 from sdamarl.collect import make_env
+from sdamarl.loop import saved_run_config
 
 __all__ = ["LoadedRun", "load_run", "parse_tool_args", "with_overrides"]
 
 
 @dataclass
 class LoadedRun:
-    """A run's resolved config, an evaluation world, its deterministic policy and its frames."""
+    """A run's resolved config, an evaluation world, its deterministic policy and its frames;
+    ``model`` is the rebuilt algorithm with the checkpoint's weights (its critics, for tools that
+    read them: ``recipes/critic_bias.py``)."""
 
     folder: Path
     cfg: DictConfig
@@ -41,6 +44,7 @@ class LoadedRun:
     algorithm: str
     frames: int
     seed: int
+    model: Any = None
 
     @property
     def threshold(self) -> float:
@@ -77,7 +81,7 @@ def load_run(
         raise ValueError(f"bad value for 'run': {str(folder)!r} is not a run folder (no config.yaml)")
     if not (folder / "checkpoint.pt").exists():
         raise ValueError(f"bad value for 'run': {str(folder)!r} has no checkpoint.pt (not trained yet)")
-    cfg = OmegaConf.load(folder / "config.yaml")
+    cfg = saved_run_config(folder)  # a run of an older commit: new keys at their defaults
     OmegaConf.set_struct(cfg, False)
     cfg.env = with_overrides(cfg.env, env_overrides)
     if device:
@@ -90,7 +94,8 @@ def load_run(
     state = load_checkpoint(folder)
     algo.make_learner(None).load_state_dict(state["learner"], optimisers=False)
     algo.load_state_dict(state["algorithm"])
-    return LoadedRun(folder, cfg, env, algo.eval_policy, name, int(state["counters"]["frames"]), seed)
+    frames = int(state["counters"]["frames"])
+    return LoadedRun(folder, cfg, env, algo.eval_policy, name, frames, seed, model=algo)
 
 
 def with_overrides(env_cfg: DictConfig, overrides: Mapping[str, Any] | None) -> DictConfig:
