@@ -4,11 +4,12 @@
 # on the twin base: the best BC switch and the best base of seed 0) was added after the single
 # switches' seed 0; seeds 1-2 ran the default, w/o BC, stored, twin, the combination, MADDPG and
 # MATD3 first (studies.main and seeds given on the command line; the other arms' seeds 1-2 follow).
-# The follow-up (the last four arms, off the new default): what the labelled source-1 rows do to the
+# The follow-up (the last five arms, off the new default): what the labelled source-1 rows do to the
 # normal agents' critic, against what the BC term gains (docs/sdamarl_diagnosis.md, "What the
 # labelled rows cost"). The new default's w/o BC term and w/o supervision are the confirm preset's
 # cells (action=adopt); the two algo.critic_batch=interaction arms keep source 1 out of the critic's
-# TD loss, with and without the BC term.
+# TD loss, with and without the BC term; sdamarl_harvest_all gives the critic every harvest step as
+# source 0 (unselected) while the BC term clones the labelled ones (harvest.store=all).
 #   python recipes/benchmark.py preset=diagnosis out_dir=runs/benchmark-diagnosis
 preset: diagnosis
 scenarios: [2v1]
@@ -21,7 +22,7 @@ studies:
          sdamarl_ema_h100, sdamarl_twin, sdamarl_matd3_base, sdamarl_harvest_extra, sdamarl_hold,
          maddpg, matd3, sdamarl_stored_twin,
          sdamarl_stored_twin_no_bc, sdamarl_stored_twin_no_supervision, sdamarl_critic_interaction,
-         sdamarl_no_bc_critic_interaction]
+         sdamarl_no_bc_critic_interaction, sdamarl_harvest_all]
   diffusion_steps: []
   ablation: []
 # Every SDA-MARL arm pins the two defaults it was measured against (algo.base=maddpg,
@@ -43,3 +44,4 @@ groups:
   sdamarl_stored_twin_no_supervision: {label: new default w/o supervision, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.supervised=false]}
   sdamarl_critic_interaction: {label: new default, critic on source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction]}
   sdamarl_no_bc_critic_interaction: {label: new default w/o BC term, critic on source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction]}
+  sdamarl_harvest_all: {label: new default, every harvest step in source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all]}

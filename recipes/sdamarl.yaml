@@ -39,7 +39,7 @@ algo:
                          #   Alg. 3 line 16) | interaction (source 0 only: the labelled rows reach the
                          #   actors and their BC term, not the critic's TD loss; beyond the paper, a probe)
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
-  actor_loss: bc_regularised        # any name registered with sdamarl.trainer.register_loss
+  actor_loss: bc_regularised        # any name registered with sdamarl.algorithms.register_loss
   critic_loss: twin_q
   diffusion_loss: diffusion_ql
   diffusion_critic_loss: twin_q_max
@@ -49,6 +49,8 @@ harvest:                 # Algorithm 2 (algo.harvest=diffusion): the EMA diffusi
   in_budget: true        # harvest frames count in collector.total_frames (false: the budget counts the
                          #   DDPG agents' steps only, as Alg. 3's t_total; the harvest comes on top)
   interval: 1            # a harvest round before every k-th behaviour batch (Alg. 3 line 6)
+  store: labelled        # labelled: the harvested steps as source 1, the rest dropped (Alg. 2) | all:
+                         #   every step also as source 0 (beyond the paper: the critic's data unselected)
   sigma: 0.1             # exploration noise N(0, sigma) on the diffusion actions (Alg. 2 line 6)
   sampler: ddpm          # ddpm | ddim: how the acting diffusion policy samples
   steps: null            # reverse steps (null = T)

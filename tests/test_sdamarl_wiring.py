@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from recipe_runs import build_algorithm
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -298,6 +299,30 @@ def test_store_harvest_keeps_only_the_valid_steps_as_source_one():
     rb2 = SourceTaggedReplayBuffer(capacity=10, source1_capacity=10, batch_size=1, seed=0)
     store_harvest(_hand_batch(), rb2, None)
     assert rb2.size_per_source() == {0: 2, 1: 0}
+
+
+def test_store_harvest_all_keeps_every_step_as_source_zero_too():
+    rb = SourceTaggedReplayBuffer(capacity=10, source1_capacity=10, batch_size=1, seed=0)
+    td = _hand_batch()
+    store_harvest(td, rb, QualityLabeller(eps_min=2.0, theta_threshold=math.pi / 6), store="all")
+    assert rb.size_per_source() == {0: 2, 1: 1}  # both steps unselected, the valid one also harvested
+    assert torch.equal(rb.sample_harvested(1)[ACT][0], td[ACT][0])
+    with pytest.raises(
+        ValueError, match=r"bad value for 'harvest.store': 'some'; allowed: \['labelled', 'all'\]"
+    ):
+        store_harvest(td, rb, None, store="some")
+    assert rb.size_per_source() == {0: 2, 1: 1}  # the refused call stored nothing
+
+
+@pytest.mark.parametrize(("store", "source0"), [("labelled", 0), ("all", 40)])
+def test_a_harvest_round_stores_what_harvest_store_says(store, source0):
+    algo, _ = build_algorithm(
+        "sdamarl", "harvest.num_envs=4", "harvest.frames_per_batch=40", f"harvest.store={store}"
+    )
+    rb = SourceTaggedReplayBuffer(capacity=1000, source1_capacity=1000, batch_size=4, seed=0)
+    frames, stats = algo.before_batch({"batches": 0}, rb)
+    assert frames == 40 and rb.size_per_source()[0] == source0
+    assert rb.size_per_source()[1] == round(stats["harvest/harvest_share"] * 40)
 
 
 def test_behaviour_steps_are_source_zero_only_in_diffusion_harvest_mode():

@@ -72,6 +72,7 @@ from sdamarl.replay import SourceTaggedReplayBuffer
 __all__ = [
     "BASES",
     "HARVEST_MODES",
+    "HARVEST_STORES",
     "SDAMARL",
     "base_settings",
     "check_loss_names",
@@ -90,6 +91,10 @@ HARVEST_MODES = ("diffusion", "behaviour")
 #: actors' batch, and so the BC term, but never the critic's TD loss: beyond the paper, a probe of
 #: what the labelled rows do to the critic, docs/sdamarl_diagnosis.md).
 CRITIC_BATCHES = ("replay", "interaction")
+#: ``harvest.store``: what of a harvest round is stored. ``labelled``: the harvested steps as
+#: source 1, the rest dropped (Algorithm 2); ``all``: also every step as source 0 (beyond the paper:
+#: the critic sees the diffusion policy's rollouts unselected, docs/sdamarl_diagnosis.md).
+HARVEST_STORES = ("labelled", "all")
 
 
 def base_settings(algo: DictConfig) -> dict[str, Any]:
@@ -186,16 +191,24 @@ def store_harvest(
     batch: TensorDictBase,
     rb: SourceTaggedReplayBuffer,
     labeller: QualityLabeller | None,
+    store: str = "labelled",
 ) -> dict[str, float]:
     """Algorithm 2 on a rollout of the diffusion policy: label every step (Algorithm 1) and store
-    the harvested ones as source 1; the rest is dropped. Without a labeller (``supervised=false``)
-    nothing is judged and every step goes to source 0. Returns the harvested share."""
+    the harvested ones as source 1. ``store="labelled"`` (the paper) drops the rest; ``"all"``
+    stores every step as source 0 too, as line 10 stores behaviour steps, so the critic's data of
+    the diffusion policy is not selected on its outcome (``harvest.store``, beyond the paper).
+    Without a labeller (``supervised=false``) nothing is judged and every step goes to source 0.
+    Returns the harvested share."""
+    if store not in HARVEST_STORES:
+        raise ValueError(f"bad value for 'harvest.store': {store!r}; allowed: {list(HARVEST_STORES)}")
     flat = expand_done(batch).reshape(-1)
     data = flat.select(*TRANSITION_KEYS)
     if labeller is None:
         rb.extend(data, source=0)
         return {"harvest/harvest_share": 0.0, "harvest/label_share": 0.0}
     labels, harvest = labeller(flat)
+    if store == "all":
+        rb.extend(data, source=0)
     if harvest.any():
         rb.extend(data[harvest], source=1)
     return {
@@ -329,6 +342,7 @@ class SDAMARL(OffPolicyAlgorithm):
         "algo.q_head": ("first", "min", "mean"),
         "algo.bc_target": BC_TARGETS,
         "algo.critic_batch": CRITIC_BATCHES,
+        "harvest.store": HARVEST_STORES,
     }
 
     @classmethod
@@ -495,7 +509,7 @@ class SDAMARL(OffPolicyAlgorithm):
         if self.harvester is None or counters["batches"] % h.interval:
             return 0, {}
         harvest = self.harvester.next()
-        stats = store_harvest(harvest, rb, self.labeller)
+        stats = store_harvest(harvest, rb, self.labeller, str(h.store))
         stats.update(
             {
                 f"harvest/{k.split('/')[-1]}": v
