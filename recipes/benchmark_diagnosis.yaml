@@ -22,7 +22,8 @@ studies:
          sdamarl_ema_h100, sdamarl_twin, sdamarl_matd3_base, sdamarl_harvest_extra, sdamarl_hold,
          maddpg, matd3, sdamarl_stored_twin,
          sdamarl_stored_twin_no_bc, sdamarl_stored_twin_no_supervision, sdamarl_critic_interaction,
-         sdamarl_no_bc_critic_interaction, sdamarl_harvest_all]
+         sdamarl_no_bc_critic_interaction, sdamarl_harvest_all, sdamarl_critic_interaction_td,
+         sdamarl_no_bc_critic_interaction_td]
   diffusion_steps: []
   ablation: []
 # Every SDA-MARL arm pins the two defaults it was measured against (algo.base=maddpg,
@@ -42,6 +43,8 @@ groups:
   sdamarl_hold: {label: labels accept holding, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, labels.hold=true]}
   sdamarl_stored_twin_no_bc: {label: new default w/o BC term, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0]}
   sdamarl_stored_twin_no_supervision: {label: new default w/o supervision, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.supervised=false]}
-  sdamarl_critic_interaction: {label: new default, critic on source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction]}
-  sdamarl_no_bc_critic_interaction: {label: new default w/o BC term, critic on source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction]}
-  sdamarl_harvest_all: {label: new default, every harvest step in source 0, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all]}
+  sdamarl_critic_interaction: {label: 'new default, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction]}
+  sdamarl_no_bc_critic_interaction: {label: 'new default w/o BC term, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction]}
+  sdamarl_critic_interaction_td: {label: 'new default, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction, algo.actor_batch_priorities=true]}
+  sdamarl_no_bc_critic_interaction_td: {label: 'new default w/o BC term, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.actor_batch_priorities=true]}
+  sdamarl_harvest_all: {label: 'new default, every harvest step in source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all]}

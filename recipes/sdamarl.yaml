@@ -38,6 +38,8 @@ algo:
   critic_batch: replay   # the normal agents' critic learns from: replay (both sources, the actors' batch;
                          #   Alg. 3 line 16) | interaction (source 0 only: the labelled rows reach the
                          #   actors and their BC term, not the critic's TD loss; beyond the paper, a probe)
+  actor_batch_priorities: false  # with critic_batch=interaction: the critic's TD errors on the actors' batch
+                         #   set its priorities too (else source 1's stay at the maximum and fill the batch)
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.algorithms.register_loss
   critic_loss: twin_q

@@ -470,6 +470,38 @@ def test_critic_batch_interaction_keeps_source_one_out_of_the_critic_only(critic
         assert (critic_rows == 1).any()
 
 
+@pytest.mark.parametrize("flag", [False, True])
+def test_actor_batch_priorities_let_the_critic_rate_source_one(flag):
+    """Under ``critic_batch=interaction`` no critic step sees a source-1 row, so source 1 keeps the
+    priorities it was stored with (the maximum) and fills the actors' mixed batches;
+    ``algo.actor_batch_priorities`` writes the critic's TD errors on the actors' batch too (a
+    forward without an optimiser: the critic's parameters move only in its own step)."""
+    run = _Run("algo.critic_batch=interaction", f"algo.actor_batch_priorities={str(flag).lower()}")
+    tree = lambda: run.rb._tree_stats(run.rb.buffer(1))  # noqa: E731 (sum, min) of source 1
+    before = tree()
+    critic_seen = []
+    _seen_by(run.algo.critic_loss, critic_seen)
+    for _ in range(4):
+        run.update()
+    names = [s.name for s in run.learner.steps]
+    assert ("critic_td" in names) == flag and run.learner.optimisers.keys() >= {"critic", "actor"}
+    assert "critic_td" not in run.learner.optimisers
+    if flag:
+        assert tree() != before  # the source-1 rows of the actors' batches were rated
+        assert any((c == 1).any() for c in critic_seen[1::2])  # its forwards on the actors' batch
+        assert all((c == 0).all() for c in critic_seen[0::2])  # the TD loss still source 0 only
+    else:
+        assert tree() == before and all((c == 0).all() for c in critic_seen)
+    with pytest.raises(
+        ValueError, match=r"'algo.actor_batch_priorities' \(command line\): 1 is not true or false"
+    ):
+        _cfg("algo.actor_batch_priorities=1")
+    cfg = _cfg()  # a config that skipped the loader (user code) meets the class's own check
+    cfg.algo.actor_batch_priorities = "yes"
+    with pytest.raises(ValueError, match=r"'algo.actor_batch_priorities': 'yes'; allowed: true or false"):
+        SDAMARL.check(cfg)
+
+
 def test_critic_batch_rejects_an_unknown_value():
     cfg = _cfg("algo.critic_batch=harvested")
     env = make_env({"scenario": "2v1", "n_obstacles": 0, "compile_physics": False}, 2, seed=0)

@@ -180,22 +180,44 @@ groups:
     - algo.base=twin
     - algo.supervised=false
   sdamarl_critic_interaction:
-    label: new default
-    critic on source 0: null
+    label: new default, critic on source 0
     algorithm: sdamarl
     overrides:
     - algo.bc_target=stored
     - algo.base=twin
     - algo.critic_batch=interaction
   sdamarl_no_bc_critic_interaction:
-    label: new default w/o BC term
-    critic on source 0: null
+    label: new default w/o BC term, critic on source 0
     algorithm: sdamarl
     overrides:
     - algo.bc_target=stored
     - algo.base=twin
     - algo.bc_weight=0.0
     - algo.critic_batch=interaction
+  sdamarl_critic_interaction_td:
+    label: new default, critic on source 0, priorities kept
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.critic_batch=interaction
+    - algo.actor_batch_priorities=true
+  sdamarl_no_bc_critic_interaction_td:
+    label: new default w/o BC term, critic on source 0, priorities kept
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.bc_weight=0.0
+    - algo.critic_batch=interaction
+    - algo.actor_batch_priorities=true
+  sdamarl_harvest_all:
+    label: new default, every harvest step in source 0
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - harvest.store=all
 robustness:
   current:
   - 0.0

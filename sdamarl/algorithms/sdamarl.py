@@ -91,6 +91,9 @@ HARVEST_MODES = ("diffusion", "behaviour")
 #: actors' batch, and so the BC term, but never the critic's TD loss: beyond the paper, a probe of
 #: what the labelled rows do to the critic, docs/sdamarl_diagnosis.md).
 CRITIC_BATCHES = ("replay", "interaction")
+#: ``algo.actor_batch_priorities`` (with ``critic_batch=interaction``): the critic's TD errors on the
+#: actors' batch are written as its priorities too (step ``critic_td``, a forward without an
+#: optimiser), so source 1's priorities follow the critic's errors as under ``replay``.
 #: ``harvest.store``: what of a harvest round is stored. ``labelled``: the harvested steps as
 #: source 1, the rest dropped (Algorithm 2); ``all``: also every step as source 0 (beyond the paper:
 #: the critic sees the diffusion policy's rollouts unselected, docs/sdamarl_diagnosis.md).
@@ -352,6 +355,9 @@ class SDAMARL(OffPolicyAlgorithm):
         h = cfg.algo.get("ema_horizon")
         if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or h <= 0):
             raise ValueError(f"bad value for 'algo.ema_horizon': {h!r}; allowed: null or a number > 0")
+        abp = cfg.algo.get("actor_batch_priorities", False)
+        if not isinstance(abp, bool):
+            raise ValueError(f"bad value for 'algo.actor_batch_priorities': {abp!r}; allowed: true or false")
         k = cfg.diagnostics.interval
         if isinstance(k, bool) or not isinstance(k, int) or k < 0:
             raise ValueError(f"bad value for 'diagnostics.interval': {k!r}; allowed: an int >= 0 (0: off)")
@@ -415,6 +421,13 @@ class SDAMARL(OffPolicyAlgorithm):
                 every=int(self.base["policy_delay"]),
             ),  # line 16
         ]
+        if a.critic_batch != "replay" and a.actor_batch_priorities:
+            # the critic's TD errors on the actors' batch as its priorities (no optimiser): without
+            # them no critic step ever rates a source-1 row, its priorities stay at the maximum and
+            # source 1 fills the actors' batches (diag/source1_share, docs/sdamarl_diagnosis.md)
+            self.steps.insert(
+                1, UpdateStep("critic_td", self.critic_loss, {}, batch="replay", priorities=True)
+            )
         if self.diffusion:
             self.diffusion_loss = resolve_loss("diffusion", a.diffusion_loss)(self, a)
             self.d_critic_loss = resolve_loss("diffusion_critic", a.diffusion_critic_loss)(self, a)
