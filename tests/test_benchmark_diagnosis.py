@@ -107,3 +107,11 @@ def test_the_command_tables_every_study_s_groups_once(tmp_path, capsys):
     arms = [line.split(" | ")[0] for line in table.splitlines()[2:]]
     assert arms == ["| S", "| M", "| w/o BC"]
     assert [line.split(" | ")[0] for line in curves.splitlines()[2:]] == arms
+    # --groups picks arms in its order, --reference the arm P(better) is against
+    main([str(tmp_path), "2v1", "--groups", "no_bc,matd3", "--reference", "matd3"])
+    table, _ = capsys.readouterr().out.split("\n\n")
+    rows = table.splitlines()[2:]
+    assert [line.split(" | ")[0] for line in rows] == ["| w/o BC", "| M"]
+    assert rows[0].split(" | ")[3] == "0.00 [–, –]" and rows[1].split(" | ")[3] == "–"  # 30 % < 40 %
+    with pytest.raises(SystemExit, match=r"bad value for --groups: \['nope'\]"):
+        main([str(tmp_path), "--groups", "nope"])

@@ -192,22 +192,33 @@ def group_labels(root: str | Path) -> dict[str, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenario]``:
-    the table of every group of the folder's studies (``main`` first, then the others' groups not in
-    it: ``preset=diagnosis``'s arms, ``preset=confirm``'s baselines and ablations), the default
-    SDA-MARL as the reference, then the groups' learning curves (mean over seeds)."""
-    import sys
+    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenario]
+    [--groups a,b,...] [--reference g]``: the table of every group of the folder's studies (``main``
+    first, then the others' groups not in it: ``preset=diagnosis``'s arms, ``preset=confirm``'s
+    baselines and ablations) or of ``--groups`` in that order, against ``--reference`` (default the
+    SDA-MARL group ``sdamarl``), then the groups' learning curves (mean over seeds)."""
+    import argparse
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    if not args:
-        raise SystemExit("usage: python -m sdamarl.benchmark.diagnosis <benchmark folder> [scenario]")
-    root, scenario = Path(args[0]), (args[1] if len(args) > 1 else "2v1")
-    cfg: Any = OmegaConf.load(root / "benchmark.yaml")
+    parser = argparse.ArgumentParser(prog="python -m sdamarl.benchmark.diagnosis")
+    parser.add_argument("root", type=Path, help="a benchmark folder or results/<preset>")
+    parser.add_argument("scenario", nargs="?", default="2v1")
+    parser.add_argument("--groups", default=None, help="comma-separated groups (default: every study's)")
+    parser.add_argument("--reference", default="sdamarl", help="the group P(better) is against")
+    args = parser.parse_args(argv)
+    cfg: Any = OmegaConf.load(args.root / "benchmark.yaml")
     groups = list(dict.fromkeys(g for study in cfg.studies.values() for g in study or ()))
-    labels = group_labels(root)
-    print(diagnosis_table(root, groups, scenario, labels=labels))
+    if args.groups:
+        wanted = [g.strip() for g in args.groups.split(",") if g.strip()]
+        unknown = [g for g in wanted if g not in cfg.groups]
+        if unknown:
+            raise SystemExit(
+                f"bad value for --groups: {unknown} not in {args.root}; allowed: {list(cfg.groups)}"
+            )
+        groups = wanted
+    labels = group_labels(args.root)
+    print(diagnosis_table(args.root, groups, args.scenario, reference=args.reference, labels=labels))
     print()
-    print(curve_table(root, groups, scenario, labels=labels))
+    print(curve_table(args.root, groups, args.scenario, labels=labels))
 
 
 if __name__ == "__main__":
