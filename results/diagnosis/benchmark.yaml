@@ -36,6 +36,7 @@ studies:
   - sdamarl_stored_twin_no_supervision
   - sdamarl_critic_interaction
   - sdamarl_no_bc_critic_interaction
+  - sdamarl_harvest_all
   diffusion_steps: []
   ablation: []
 groups:
