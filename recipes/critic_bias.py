@@ -8,7 +8,8 @@ Q_k(s_t, π(s_t)) for every head k, and the rewards give the discounted return G
 ``algo.gamma``. Over the steps at least H before the episode's end (γ^H ≤ ``tol``, so the cut
 return misses at most ``tol`` × max|r| / (1 − γ)), it prints one row per run: mean Q, mean min_k Q,
 mean G, the bias mean(min_k Q − G) (> 0: overestimation), relative to mean|G|, and the correlation
-of min_k Q with G (:func:`sdamarl.diagnostics.critic_return_bias`).
+of min_k Q with G (:func:`sdamarl.diagnostics.critic_return_bias`); then per arm (a benchmark
+cell ``.../<group>/<scenario>/seed<k>`` is an arm's run) the mean ± SD over its runs.
 
 Why: the w/o-BC-term arm of the SDA-MARL ablation keeps the labelled source-1 rows in the normal
 agents' critic batches, the approaching steps of the harvest only, a selection on the outcome;
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import glob
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -91,6 +93,31 @@ def format_rows(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def arm_of(folder: str) -> str:
+    """A benchmark cell ``.../<group>/<scenario>/seed<k>`` belongs to ``<group>/<scenario>``; any
+    other run folder is an arm of its own."""
+    path = Path(folder)
+    return f"{path.parent.parent.name}/{path.parent.name}" if path.name.startswith("seed") else str(path)
+
+
+def format_arms(rows: dict[str, dict[str, float]]) -> str:
+    """Per arm (:func:`arm_of`) the mean ± SD over its runs of the bias, the relative bias and the
+    correlation (SD ``–`` for one run)."""
+    arms: dict[str, list[dict[str, float]]] = {}
+    for folder, r in rows.items():
+        arms.setdefault(arm_of(folder), []).append(r)
+
+    def mean_sd(vals: list[float]) -> str:
+        sd = f"{statistics.stdev(vals):.3f}" if len(vals) > 1 else "–"
+        return f"{statistics.fmean(vals):.3f} ± {sd}"
+
+    lines = ["| arm | runs | bias | relative_bias | corr |", "| --- | --- | --- | --- | --- |"]
+    for arm, rs in arms.items():
+        cells = [mean_sd([r[k] for r in rs]) for k in ("bias", "relative_bias", "corr")]
+        lines.append(f"| {arm} | {len(rs)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> dict[str, dict[str, float]]:
     args, env_over = parse_tool_args(argv, DEFAULTS, text_keys=("runs", "out"))
     if not args["runs"]:
@@ -102,6 +129,8 @@ def main(argv: list[str]) -> dict[str, dict[str, float]]:
         run = load_run(folder, args["episodes"], args["seed"], env_over, args["device"])
         rows[str(folder)] = {**run_bias(run, float(args["tol"])), "frames": run.frames}
     print(format_rows(rows))
+    print()
+    print(format_arms(rows))
     if args["out"]:
         Path(args["out"]).write_text(json.dumps(rows, indent=2))
     return rows

@@ -114,6 +114,20 @@ def test_the_tool_on_a_trained_run_and_a_run_of_an_older_commit(tmp_path, capsys
         tool.main([])
 
 
+def test_the_tool_averages_the_seeds_of_each_benchmark_arm():
+    tool = load_recipe("critic_bias")
+    rows = {
+        f"cells/{g}/2v1/seed{k}": {"bias": b, "relative_bias": b / 4, "corr": 0.9}
+        for g, bs in (("a", (-0.2, -0.4)), ("b", (0.3,)))
+        for k, b in enumerate(bs)
+    }
+    rows["runs/sdamarl-2v1-x"] = {"bias": 1.0, "relative_bias": 0.25, "corr": 1.0}
+    lines = tool.format_arms(rows).splitlines()
+    assert lines[2] == "| a/2v1 | 2 | -0.300 ± 0.141 | -0.075 ± 0.035 | 0.900 ± 0.000 |"
+    assert lines[3] == "| b/2v1 | 1 | 0.300 ± – | 0.075 ± – | 0.900 ± – |"
+    assert lines[4].startswith("| runs/sdamarl-2v1-x | 1 | 1.000 ± – |")
+
+
 def test_the_tool_refuses_an_on_policy_run():
     algo, _ = build_algorithm("mappo")
     with pytest.raises(ValueError, match="has no Q critic loss"):
