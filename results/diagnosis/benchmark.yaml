@@ -37,6 +37,8 @@ studies:
   - sdamarl_critic_interaction
   - sdamarl_no_bc_critic_interaction
   - sdamarl_harvest_all
+  - sdamarl_critic_interaction_td
+  - sdamarl_no_bc_critic_interaction_td
   diffusion_steps: []
   ablation: []
 groups:
