@@ -251,9 +251,10 @@ class Learner:
             if step.batch not in batches:
                 batches[step.batch] = sources[step.batch]()
             batch = batches[step.batch]
-            out = self._forward[step.name](batch)
-            loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
             due = [(n, o) for n, o in step.objectives.items() if step.calls % o.every == 0]
+            with torch.set_grad_enabled(torch.is_grad_enabled() and bool(due)):  # nothing to step:
+                out = self._forward[step.name](batch)  # no graph (a TD-error-only step, critic_td)
+            loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
             grads = []
             for i, (name, obj) in enumerate(due):  # every gradient first: the losses of one forward
                 keys = loss_keys if obj.keys is None else list(obj.keys)  # may share a graph

@@ -93,7 +93,7 @@ HARVEST_MODES = ("diffusion", "behaviour")
 CRITIC_BATCHES = ("replay", "interaction")
 #: ``algo.actor_batch_priorities`` (with ``critic_batch=interaction``): the critic's TD errors on the
 #: actors' batch are written as its priorities too (step ``critic_td``, a forward without an
-#: optimiser), so source 1's priorities follow the critic's errors as under ``replay``.
+#: optimiser or graph), so source 1's priorities follow the critic's errors as under ``replay``.
 #: ``harvest.store``: what of a harvest round is stored. ``labelled``: the harvested steps as
 #: source 1, the rest dropped (Algorithm 2); ``all``: also every step as source 0 (beyond the paper:
 #: the critic sees the diffusion policy's rollouts unselected, docs/sdamarl_diagnosis.md).
