@@ -103,15 +103,49 @@ def test_the_command_tables_every_study_s_groups_once(tmp_path, capsys):
         folder = _cell(tmp_path, group, 0, score, 300, [0.0])
         (folder / "curve.json").write_text(json.dumps([{"frames": 1000, "tracking_accuracy": score}]))
     main([str(tmp_path)])
-    table, curves = capsys.readouterr().out.split("\n\n")
+    head, table, _, curves = capsys.readouterr().out.strip().split("\n\n")
+    assert head == "**2v1**, finished seeds per arm (S: 1; M: 1; w/o BC: 1):"
     arms = [line.split(" | ")[0] for line in table.splitlines()[2:]]
     assert arms == ["| S", "| M", "| w/o BC"]
     assert [line.split(" | ")[0] for line in curves.splitlines()[2:]] == arms
     # --groups picks arms in its order, --reference the arm P(better) is against
     main([str(tmp_path), "2v1", "--groups", "no_bc,matd3", "--reference", "matd3"])
-    table, _ = capsys.readouterr().out.split("\n\n")
+    _, table, _, _ = capsys.readouterr().out.strip().split("\n\n")
     rows = table.splitlines()[2:]
     assert [line.split(" | ")[0] for line in rows] == ["| w/o BC", "| M"]
     assert rows[0].split(" | ")[3] == "0.00 [–, –]" and rows[1].split(" | ")[3] == "–"  # 30 % < 40 %
     with pytest.raises(SystemExit, match=r"bad value for --groups: \['nope'\]"):
         main([str(tmp_path), "--groups", "nope"])
+
+
+def test_the_command_writes_its_tables_into_a_files_block_and_nothing_else(tmp_path, capsys):
+    """``--into FILE --block NAME``: the tables of each scenario with finished cells replace the
+    block's old text; the text around it stays; bad markers or a lone option are errors that leave
+    the file as it was."""
+    from sdamarl.benchmark.diagnosis import main, write_block
+
+    (tmp_path / "benchmark.yaml").write_text(
+        "studies: {main: [sdamarl, matd3]}\ngroups: {sdamarl: {label: S}, matd3: {label: M}}\n"
+    )
+    for group, score in (("sdamarl", 0.5), ("matd3", 0.4)):
+        folder = _cell(tmp_path, group, 0, score, 300, [0.0])
+        (folder / "curve.json").write_text(json.dumps([{"frames": 1000, "tracking_accuracy": score}]))
+    doc = tmp_path / "doc.md"
+    doc.write_text("before\n<!-- t -->\nold table\n<!-- /t -->\nafter\n")
+    main([str(tmp_path), "2v1,4v2", "--into", str(doc), "--block", "t"])  # 4v2 has no cell: left out
+    assert capsys.readouterr().out.strip().endswith("block 't' rewritten")
+    text = doc.read_text()
+    assert text.startswith("before\n<!-- t -->\n**2v1**, finished seeds per arm (S: 1; M: 1):\n\n| arm |")
+    assert text.endswith("| M | 40.0 | 1 |\n<!-- /t -->\nafter\n") and "old table" not in text
+    assert "4v2" not in text
+    main([str(tmp_path), "2v1", "--into", str(doc), "--block", "t"])
+    assert capsys.readouterr().out.strip().endswith("block 't' unchanged") and doc.read_text() == text
+    for bad in ("x\n<!-- t -->\ny\n", "<!-- /t -->\n<!-- t -->\n", "<!-- t -->\n<!-- /t -->\n" * 2):
+        doc.write_text(bad)
+        with pytest.raises(SystemExit, match=r"needs one '<!-- t -->' line and one '<!-- /t -->'"):
+            main([str(tmp_path), "2v1", "--into", str(doc), "--block", "t"])
+        assert doc.read_text() == bad
+    with pytest.raises(SystemExit, match="--into and --block go together"):
+        main([str(tmp_path), "--into", str(doc)])
+    with pytest.raises(ValueError, match="bad block name 'a b'"):
+        write_block(doc, "a b", "x")

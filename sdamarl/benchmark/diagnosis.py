@@ -5,6 +5,7 @@ made, the frames per second and the run-time diagnostics at the end of training.
     summary = train_summary(cell_folder)          # last logged scalars -> <cell>/train.json
     print(diagnosis_table(benchmark_folder, groups, "2v1"))
     print(curve_table(benchmark_folder, groups, "2v1"))   # accuracy at each evaluation, over seeds
+    write_block("docs/x.md", "tables", diagnosis_section(benchmark_folder, groups, ["2v1", "4v2"]))
 
 A cell's scalars are its CSV logs (``logs/<run>/scalars/**.csv``); :func:`train_summary` keeps the
 end of each one in ``train.json`` (a few hundred bytes, kept in the results ledger), so the table
@@ -16,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,9 +31,11 @@ __all__ = [
     "DIAGNOSTIC_COLUMNS",
     "TRAIN_FILE",
     "curve_table",
+    "diagnosis_section",
     "diagnosis_table",
     "group_labels",
     "train_summary",
+    "write_block",
 ]
 
 TRAIN_FILE = "train.json"
@@ -191,20 +195,77 @@ def group_labels(root: str | Path) -> dict[str, str]:
     return {g: str(spec.get("label", g)) for g, spec in cfg.groups.items()}
 
 
+def diagnosis_section(
+    root: str | Path,
+    groups: Sequence[str],
+    scenarios: Sequence[str],
+    reference: str = "sdamarl",
+    labels: Mapping[str, str] | None = None,
+) -> str:
+    """Per scenario: a heading with each group's finished seeds, :func:`diagnosis_table` and
+    :func:`curve_table` (Markdown). A scenario with no finished cell of ``groups`` is left out; none
+    at all is a ``ValueError``."""
+    root = Path(root)
+    labels = dict(labels or {})
+    parts = []
+    for sc in scenarios:
+        done = _finished(root, groups, sc)
+        if not done:
+            continue
+        counts = "; ".join(f"{labels.get(g, g)}: {len(seeds)}" for g, seeds in done.items())
+        parts += [
+            f"**{sc}**, finished seeds per arm ({counts}):",
+            diagnosis_table(root, groups, sc, reference=reference, labels=labels),
+            f"Learning curves, {sc} (tracking accuracy %, mean over each arm's seeds):",
+            curve_table(root, groups, sc, labels=labels),
+        ]
+    if not parts:
+        raise ValueError(f"no finished cell of {list(groups)} on {list(scenarios)} in {root}")
+    return "\n\n".join(parts)
+
+
+def write_block(path: str | Path, block: str, text: str) -> bool:
+    """Replace what stands between ``<!-- block -->`` and ``<!-- /block -->`` in the file ``path``
+    with ``text``; True if the file changed. Missing or repeated markers are a ``ValueError`` and the
+    file is left as it was."""
+    path = Path(path)
+    if not re.fullmatch(r"[\w.-]+", block):
+        raise ValueError(f"bad block name {block!r}: letters, digits, '_', '.', '-' only")
+    old = path.read_text()
+    start, end = f"<!-- {block} -->\n", f"\n<!-- /{block} -->"
+    if old.count(start) != 1 or old.count(end) != 1 or old.index(start) > old.index(end):
+        raise ValueError(
+            f"{str(path)!r} needs one '<!-- {block} -->' line and one '<!-- /{block} -->' line after "
+            f"it (found {old.count(start)} and {old.count(end)})"
+        )
+    a, b = old.index(start) + len(start), old.index(end)
+    new = old[:a] + text.strip("\n") + old[b:]
+    if new != old:
+        path.write_text(new)
+    return new != old
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenario]
-    [--groups a,b,...] [--reference g]``: the table of every group of the folder's studies (``main``
-    first, then the others' groups not in it: ``preset=diagnosis``'s arms, ``preset=confirm``'s
-    baselines and ablations) or of ``--groups`` in that order, against ``--reference`` (default the
-    SDA-MARL group ``sdamarl``), then the groups' learning curves (mean over seeds)."""
+    """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenarios]
+    [--groups a,b,...] [--reference g] [--into FILE --block NAME]``: per scenario (comma-separated,
+    default 2v1) the table of every group of the folder's studies (``main`` first, then the others'
+    groups not in it: ``preset=diagnosis``'s arms, ``preset=confirm``'s baselines and ablations) or
+    of ``--groups`` in that order, against ``--reference`` (default the SDA-MARL group ``sdamarl``),
+    then the groups' learning curves (mean over seeds). With ``--into`` and ``--block`` the text
+    replaces the file's ``<!-- NAME -->`` … ``<!-- /NAME -->`` block instead of being printed (how
+    ``docs/sdamarl_diagnosis.md``'s tables are made from the ledger)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m sdamarl.benchmark.diagnosis")
     parser.add_argument("root", type=Path, help="a benchmark folder or results/<preset>")
-    parser.add_argument("scenario", nargs="?", default="2v1")
+    parser.add_argument("scenario", nargs="?", default="2v1", help="scenarios, comma-separated")
     parser.add_argument("--groups", default=None, help="comma-separated groups (default: every study's)")
     parser.add_argument("--reference", default="sdamarl", help="the group P(better) is against")
+    parser.add_argument("--into", type=Path, default=None, help="a Markdown file holding the block")
+    parser.add_argument("--block", default=None, help="the block of --into to replace")
     args = parser.parse_args(argv)
+    if (args.into is None) != (args.block is None):
+        raise SystemExit("--into and --block go together: the file and the name of its block")
     cfg: Any = OmegaConf.load(args.root / "benchmark.yaml")
     groups = list(dict.fromkeys(g for study in cfg.studies.values() for g in study or ()))
     if args.groups:
@@ -215,10 +276,16 @@ def main(argv: Sequence[str] | None = None) -> None:
                 f"bad value for --groups: {unknown} not in {args.root}; allowed: {list(cfg.groups)}"
             )
         groups = wanted
-    labels = group_labels(args.root)
-    print(diagnosis_table(args.root, groups, args.scenario, reference=args.reference, labels=labels))
-    print()
-    print(curve_table(args.root, groups, args.scenario, labels=labels))
+    scenarios = [sc.strip() for sc in args.scenario.split(",") if sc.strip()]
+    text = diagnosis_section(args.root, groups, scenarios, args.reference, group_labels(args.root))
+    if args.into is None:
+        print(text)
+        return
+    try:
+        changed = write_block(args.into, args.block, text)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+    print(f"{args.into}: block {args.block!r} {'rewritten' if changed else 'unchanged'}")
 
 
 if __name__ == "__main__":
