@@ -9,7 +9,8 @@
 The rule (issue 19): a budget is long enough when the seed-mean curve gains under ``tolerance``
 (2 points of tracking accuracy) over the last fifth of the run. Each evaluation point is first the
 mean of the :data:`WINDOW` evaluations ending at it, the window a seed's score uses
-(``metrics.json``'s ``mean_last_3``), because one evaluation of 128 worlds swings by several points.
+(``metrics.json``'s ``mean_last_3``), because a policy's score swings by several points between
+evaluations (the evaluation worlds are fixed; ``docs/statistics.md``).
 The gain at frames B is that smoothed curve at B minus at 0.8 B (linear between evaluations).
 
     >>> frames = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
