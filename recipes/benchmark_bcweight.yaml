@@ -1,0 +1,29 @@
+# preset=bcweight: is the default's BC term too strong on 4v2? (docs/sdamarl_diagnosis.md, "The BC
+# term on 4v2"; issue 18). On 4v2 the confirmation's w/o BC term scores above every seed of the
+# default, while on 2v1 the BC term pays 5 points. The instrument says why it might: the critic's
+# gradient on the actors is 0.6x as large on 4v2 as on 2v1 (diag/grad_norm_q 0.017 against 0.028,
+# late in training) while the BC gradient is not (0.12 and 0.11 at lambda = 1), so the same
+# lambda = 0.1 pulls 1.7-2x as hard against the critic (diag/grad_ratio_bc_q 0.60-0.70 against
+# 0.33-0.35). The arm that could refute it: lambda = 0.05, which puts the 4v2 ratio back at 2v1's
+# (0.1 x 0.35 / 0.70). If it scores no better than the default, the BC term's direction costs on
+# 4v2, not its size. The default and w/o BC term at 4v2 are the confirm preset's cells (action=adopt:
+# the same resolved configs); the arm is one switch off the default, at the confirm preset's 4v2
+# budget and evaluations, untuned otherwise.
+#   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm 'adopt.groups=[sdamarl,sdamarl_no_bc]'
+#   python recipes/benchmark.py preset=bcweight action=run
+preset: bcweight
+scenarios: [4v2]
+seeds: [0, 1, 2, 3, 4]
+total_frames: 768000
+budgets: {4v2: 768000}
+evaluations: 8
+checkpoints: 4
+study_scenarios:
+  diffusion_steps: []
+  ablation: []
+studies:
+  main: [sdamarl, sdamarl_no_bc, sdamarl_bc_half]
+  diffusion_steps: []
+  ablation: []
+groups:
+  sdamarl_bc_half: {label: 'BC weight 0.05 (half)', algorithm: sdamarl, overrides: [algo.bc_weight=0.05]}
