@@ -247,7 +247,8 @@ def test_reference_rows_are_the_cells_evaluation_of_the_expert_and_random():
 
 
 @pytest.mark.parametrize(
-    "preset", ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis", "confirm", "tuning"]
+    "preset",
+    ["smoke", "quick", "standard", "paper", "paper_literal", "diagnosis", "confirm", "tuning", "bcweight"],
 )
 def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
     """A bad override would fail cells hours into a cluster run: each cell's command must resolve."""
@@ -267,6 +268,29 @@ def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
             if cell.algorithm not in ("mappo", "ma_a3c"):  # the update ratio: learning / literal
                 ratio = (1024, 32) if preset == "paper" else (400, 1)
                 assert (run_cfg.algo.update_interval, run_cfg.algo.updates_per_step) == ratio, cell.name
+
+
+def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_4v2_runs(tmp_path):
+    """preset=bcweight adopts the default's and w/o BC term's 4v2 cells from preset=confirm: its
+    cells of those groups must be the same runs (same command), and its new arm one switch off the
+    default (lambda = 0.05)."""
+
+    def commands(preset: str) -> dict[str, list[str]]:
+        cfg = bench.configure([f"preset={preset}"])
+        return {
+            c.name: cell_command(c, tmp_path / c.name, cfg, resume=False)[2:]
+            for c in plan_cells(cfg)
+            if c.scenario == "4v2"
+        }
+
+    bcw, confirm = commands("bcweight"), commands("confirm")
+    arms = {name.split("/")[0] for name in bcw}
+    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half"}
+    for name, command in bcw.items():
+        if not name.startswith("sdamarl_bc_half"):
+            assert command == confirm[name], name
+    half, default = bcw["sdamarl_bc_half/4v2/seed0"], bcw["sdamarl/4v2/seed0"]
+    assert [a for a in half if a not in default and not a.startswith("out_dir=")] == ["algo.bc_weight=0.05"]
 
 
 @pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it
