@@ -32,6 +32,18 @@ def _cell(
     return folder
 
 
+def test_train_summary_keeps_the_gradient_norms_but_does_not_table_them(tmp_path):
+    folder = _cell(tmp_path, "sdamarl", 0, 0.5, 320, [0.1, 0.2])
+    scalars = next((folder / "logs").glob("*/scalars")) / "diag"
+    (scalars / "grad_norm_q.csv").write_text(_rows([9.0, 0.02, 0.04]))
+    (scalars / "grad_norm_bc.csv").write_text(_rows([0.01] * 7))
+    s = train_summary(folder)
+    assert s["diag/grad_norm_q"] == pytest.approx((9.0 + 0.02 + 0.04) / 3)  # fewer than 5 points: all
+    assert s["diag/grad_norm_bc"] == pytest.approx(0.01)
+    table = diagnosis_table(tmp_path, ["sdamarl"], "2v1")
+    assert "grad_norm" not in table and "‖g_BC‖" in table
+
+
 def test_train_summary_keeps_the_end_of_the_logs_and_survives_their_loss(tmp_path):
     folder = _cell(tmp_path, "sdamarl", 0, 0.5, 320, [0.9, -1.0, -0.5, 0.0, 0.5, -1.0, -0.5])
     s = train_summary(folder)

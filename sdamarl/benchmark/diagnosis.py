@@ -29,6 +29,7 @@ from sdamarl.benchmark.stats import mean_sd, probability_of_improvement
 
 __all__ = [
     "DIAGNOSTIC_COLUMNS",
+    "KEPT_SCALARS",
     "TRAIN_FILE",
     "curve_table",
     "diagnosis_section",
@@ -50,6 +51,9 @@ DIAGNOSTIC_COLUMNS: dict[str, str] = {
     "harvest/tracking_accuracy": "harvest acc.",
     "harvest/label_share": "label share",
 }
+#: kept in ``train.json`` beside the columns, not tabled: the two norms behind ``‖g_BC‖/‖g_Q‖``
+#: (which of them moves between scenarios, docs/sdamarl_diagnosis.md "The BC term on 4v2")
+KEPT_SCALARS: tuple[str, ...] = ("diag/grad_norm_q", "diag/grad_norm_bc")
 #: how many of the last logged points a scalar's end value averages (one batch is noisy)
 LAST_POINTS = 5
 
@@ -61,8 +65,8 @@ def _read_csv(path: Path) -> list[tuple[float, float]]:
 
 def train_summary(folder: str | Path, write: bool = True) -> dict[str, float]:
     """The end of a run's logged scalars: ``updates`` and ``frames`` (the last point), the mean
-    ``frames_per_s`` over the run's last points and, for every :data:`DIAGNOSTIC_COLUMNS` scalar it
-    logged, the mean of its last :data:`LAST_POINTS` points. Read from ``train.json`` when the logs
+    ``frames_per_s`` over the run's last points and, for every :data:`DIAGNOSTIC_COLUMNS` and
+    :data:`KEPT_SCALARS` scalar it logged, the mean of its last :data:`LAST_POINTS` points. Read from ``train.json`` when the logs
     are gone; written there (``write``) when read from the logs."""
     folder = Path(folder)
     saved = folder / TRAIN_FILE
@@ -75,7 +79,7 @@ def train_summary(folder: str | Path, write: bool = True) -> dict[str, float]:
     out: dict[str, float] = {}
     updates = _read_csv(scalars / "updates.csv")
     out["frames"], out["updates"] = updates[-1]
-    for name in ("frames_per_s", *DIAGNOSTIC_COLUMNS):
+    for name in ("frames_per_s", *DIAGNOSTIC_COLUMNS, *KEPT_SCALARS):
         path = scalars / f"{name}.csv"
         if path.exists():
             points = [v for _, v in _read_csv(path)[-LAST_POINTS:] if not math.isnan(v)]
