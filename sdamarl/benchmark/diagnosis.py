@@ -66,8 +66,8 @@ def _read_csv(path: Path) -> list[tuple[float, float]]:
 def train_summary(folder: str | Path, write: bool = True) -> dict[str, float]:
     """The end of a run's logged scalars: ``updates`` and ``frames`` (the last point), the mean
     ``frames_per_s`` over the run's last points and, for every :data:`DIAGNOSTIC_COLUMNS` and
-    :data:`KEPT_SCALARS` scalar it logged, the mean of its last :data:`LAST_POINTS` points. Read from ``train.json`` when the logs
-    are gone; written there (``write``) when read from the logs."""
+    :data:`KEPT_SCALARS` scalar it logged, the mean of its last :data:`LAST_POINTS` points. Read
+    from ``train.json`` when the logs are gone; written there (``write``) when read from the logs."""
     folder = Path(folder)
     saved = folder / TRAIN_FILE
     logs = sorted((folder / "logs").glob("*/scalars"))
