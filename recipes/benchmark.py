@@ -44,6 +44,7 @@ from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summar
 from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
 from sdamarl.benchmark.ledger import publish as publish_ledger
+from sdamarl.benchmark.ledger import write_config as write_ledger_config
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
 from sdamarl.benchmark.runners import RUNNERS, print_report, run_cells
@@ -285,6 +286,8 @@ def adopt(cfg: DictConfig) -> dict[str, list[str]]:
     out = adopt_cells(
         source, ledger, plan_cells(cfg), groups, lambda c: run_config(c, cfg), list(cfg.adopt.new_keys)
     )
+    if out["adopted"]:  # a ledger of adopted cells only is still one the report can read
+        write_ledger_config(ledger, cfg)
     print(f"ledger {shown(ledger)}: " + ", ".join(f"{len(v)} {k}" for k, v in out.items()))
     return out
 

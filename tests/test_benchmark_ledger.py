@@ -525,6 +525,7 @@ def test_adopt_copies_another_ledgers_cell_only_when_it_is_the_same_run(tmp_path
         there / "metrics.json"
     ).read_bytes()
     assert (here / "reference" / "2v1" / "metrics.json").exists()
+    assert OmegaConf.load(here / "benchmark.yaml").studies.main == ["maddpg"]  # readable as a ledger
     assert bench.adopt(cfg)["in ledger"] == ["maddpg/2v1/seed0"]  # never overwritten
     bench.main([*argv, "action=status"])
     assert "1 in the ledger, 0 done here, 0 resumable, 0 failed, 0 pending" in capsys.readouterr().out

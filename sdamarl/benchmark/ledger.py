@@ -200,8 +200,7 @@ def publish(
             f"{len(unknown)} finished cells record no commit (they ran before cells recorded one), e.g. "
             f"{unknown[:3]}: give the commit they ran on, commit=<sha>"
         )
-    saved = OmegaConf.load(ledger / "benchmark.yaml") if (ledger / "benchmark.yaml").exists() else None
-    _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg, saved)))
+    write_config(ledger, cfg)
     for c in todo:
         _publish_cell(root, ledger, cfg, c, given)
         out["published"].append(c.name)
@@ -254,6 +253,15 @@ def ledger_run_config(run_cfg: Any, folder: Path | None = None) -> dict[str, Any
         if key in plain:
             plain[key] = None
     return neutral(plain, folder)
+
+
+def write_config(ledger: str | Path, cfg: DictConfig) -> None:
+    """Write the ledger's ``benchmark.yaml``: the union of its saved selection and ``cfg``'s
+    (:func:`ledger_config`); what every reader of the ledger (the report, the diagnosis tables)
+    takes the preset from."""
+    ledger = Path(ledger)
+    saved = OmegaConf.load(ledger / "benchmark.yaml") if (ledger / "benchmark.yaml").exists() else None
+    _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg, saved)))
 
 
 def adopt(
