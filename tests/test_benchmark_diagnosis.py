@@ -32,7 +32,7 @@ def _cell(
     return folder
 
 
-def test_train_summary_keeps_the_gradient_norms_but_does_not_table_them(tmp_path):
+def test_train_summary_keeps_the_gradient_norms_tabled_on_request(tmp_path):
     folder = _cell(tmp_path, "sdamarl", 0, 0.5, 320, [0.1, 0.2])
     scalars = next((folder / "logs").glob("*/scalars")) / "diag"
     (scalars / "grad_norm_q.csv").write_text(_rows([9.0, 0.02, 0.04]))
@@ -40,8 +40,13 @@ def test_train_summary_keeps_the_gradient_norms_but_does_not_table_them(tmp_path
     s = train_summary(folder)
     assert s["diag/grad_norm_q"] == pytest.approx((9.0 + 0.02 + 0.04) / 3)  # fewer than 5 points: all
     assert s["diag/grad_norm_bc"] == pytest.approx(0.01)
+    other = _cell(tmp_path, "sdamarl", 1, 0.6, 320, [0.1, 0.2])  # run before the norms were kept
+    train_summary(other)
     table = diagnosis_table(tmp_path, ["sdamarl"], "2v1")
-    assert "grad_norm" not in table and "‖g_BC‖" in table
+    assert "| ‖g_Q‖ |" not in table and "‖g_BC‖/‖g_Q‖" in table  # not tabled unless asked
+    head, _, row = diagnosis_table(tmp_path, ["sdamarl"], "2v1", norms=True).splitlines()
+    assert head.endswith("| ‖g_Q‖ | ‖g_BC‖ |")
+    assert row.endswith(f"| {(9.0 + 0.02 + 0.04) / 3:.3f} (1) | 0.010 (1) |")  # 1 of the 2 seeds kept them
 
 
 def test_train_summary_keeps_the_end_of_the_logs_and_survives_their_loss(tmp_path):

@@ -51,9 +51,10 @@ DIAGNOSTIC_COLUMNS: dict[str, str] = {
     "harvest/tracking_accuracy": "harvest acc.",
     "harvest/label_share": "label share",
 }
-#: kept in ``train.json`` beside the columns, not tabled: the two norms behind ``‖g_BC‖/‖g_Q‖``
-#: (which of them moves between scenarios, docs/sdamarl_diagnosis.md "The BC term on 4v2")
-KEPT_SCALARS: tuple[str, ...] = ("diag/grad_norm_q", "diag/grad_norm_bc")
+#: kept in ``train.json`` beside the columns, tabled on request (``norms``): the two norms behind
+#: ``‖g_BC‖/‖g_Q‖`` (which of them moves between scenarios: docs/sdamarl_diagnosis.md, "The BC
+#: term on 4v2"). Cells run before they were kept lack them: the column counts the seeds that have.
+KEPT_SCALARS: dict[str, str] = {"diag/grad_norm_q": "‖g_Q‖", "diag/grad_norm_bc": "‖g_BC‖"}
 #: how many of the last logged points a scalar's end value averages (one batch is noisy)
 LAST_POINTS = 5
 
@@ -119,12 +120,15 @@ def diagnosis_table(
     reference: str = "sdamarl",
     metric: str = "tracking_accuracy",
     labels: Mapping[str, str] | None = None,
+    norms: bool = False,
 ) -> str:
     """A Markdown table of the finished cells of ``groups`` on ``scenario`` in the benchmark
     folder or results ledger ``root``: per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD,
     P(arm better than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`), mean
-    updates, frames/s and the diagnostics at the end (means over seeds). Arms with no finished cell
-    are left out; seeds are matched by number."""
+    updates, frames/s and the diagnostics at the end (means over seeds); with ``norms`` also the
+    two gradient norms of :data:`KEPT_SCALARS` (mean over the seeds that kept them, their number in
+    brackets when not all did). Arms with no finished cell are left out; seeds are matched by
+    number."""
     root = Path(root)
     labels = dict(labels or {})
     cells = _finished(root, groups, scenario)
@@ -139,7 +143,7 @@ def diagnosis_table(
         "mean ± SD",
         f"P(better than {labels.get(reference, reference)})",
     ]
-    head += ["updates", "frames/s", *DIAGNOSTIC_COLUMNS.values()]
+    head += ["updates", "frames/s", *DIAGNOSTIC_COLUMNS.values(), *(KEPT_SCALARS.values() if norms else ())]
     rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for g in cells:
         vals = [scores[g][s] for s in sorted(scores[g])]
@@ -153,11 +157,17 @@ def diagnosis_table(
             p = f"{point:.2f} [{_fmt(lo)}, {_fmt(hi)}]"
         per_seed = [f"{100 * scores[g][s]:.1f}" if s in scores[g] else "–" for s in seeds]
 
+        def kept(key: str, g: str = g) -> list[float]:
+            return [t[key] for t in train[g].values() if key in t and not math.isnan(t[key])]
+
         def avg(key: str, g: str = g) -> float:
-            xs = [t[key] for t in train[g].values() if key in t and not math.isnan(t[key])]
+            xs = kept(key, g)
             return sum(xs) / len(xs) if xs else math.nan
 
         diag = [_fmt(avg(k)) for k in DIAGNOSTIC_COLUMNS]
+        for k in KEPT_SCALARS if norms else ():
+            n = len(kept(k))
+            diag.append(_fmt(avg(k), 3) + (f" ({n})" if 0 < n < len(train[g]) else ""))
         row = [labels.get(g, g), *per_seed, f"{100 * m:.1f} ± {_fmt(100 * sd, 1)}", p]
         row += [f"{avg('updates'):.0f}", f"{avg('frames_per_s'):.0f}", *diag]
         rows.append("| " + " | ".join(row) + " |")
@@ -205,6 +215,7 @@ def diagnosis_section(
     scenarios: Sequence[str],
     reference: str = "sdamarl",
     labels: Mapping[str, str] | None = None,
+    norms: bool = False,
 ) -> str:
     """Per scenario: a heading with each group's finished seeds, :func:`diagnosis_table` and
     :func:`curve_table` (Markdown). A scenario with no finished cell of ``groups`` is left out; none
@@ -219,7 +230,7 @@ def diagnosis_section(
         counts = "; ".join(f"{labels.get(g, g)}: {len(seeds)}" for g, seeds in done.items())
         parts += [
             f"**{sc}**, finished seeds per arm ({counts}):",
-            diagnosis_table(root, groups, sc, reference=reference, labels=labels),
+            diagnosis_table(root, groups, sc, reference=reference, labels=labels, norms=norms),
             f"Learning curves, {sc} (tracking accuracy %, mean over each arm's seeds):",
             curve_table(root, groups, sc, labels=labels),
         ]
@@ -265,6 +276,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("scenario", nargs="?", default="2v1", help="scenarios, comma-separated")
     parser.add_argument("--groups", default=None, help="comma-separated groups (default: every study's)")
     parser.add_argument("--reference", default="sdamarl", help="the group P(better) is against")
+    parser.add_argument("--norms", action="store_true", help="also the gradient norms ‖g_Q‖, ‖g_BC‖")
     parser.add_argument("--into", type=Path, default=None, help="a Markdown file holding the block")
     parser.add_argument("--block", default=None, help="the block of --into to replace")
     args = parser.parse_args(argv)
@@ -281,7 +293,9 @@ def main(argv: Sequence[str] | None = None) -> None:
             )
         groups = wanted
     scenarios = [sc.strip() for sc in args.scenario.split(",") if sc.strip()]
-    text = diagnosis_section(args.root, groups, scenarios, args.reference, group_labels(args.root))
+    text = diagnosis_section(
+        args.root, groups, scenarios, args.reference, group_labels(args.root), norms=args.norms
+    )
     if args.into is None:
         print(text)
         return
