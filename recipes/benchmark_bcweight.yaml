@@ -1,15 +1,17 @@
 # preset=bcweight: is the default's BC term too strong on 4v2? (docs/sdamarl_diagnosis.md, "The BC
 # term on 4v2"; issue 18). On 4v2 the confirmation's w/o BC term scores above every seed of the
-# default, while on 2v1 the BC term pays 5 points. The instrument says why it might: the critic's
-# gradient on the actors is 0.6x as large on 4v2 as on 2v1 (diag/grad_norm_q 0.017 against 0.028,
-# late in training) while the BC gradient is not (0.12 and 0.11 at lambda = 1), so the same
-# lambda = 0.1 pulls 1.7-2x as hard against the critic (diag/grad_ratio_bc_q 0.60-0.70 against
-# 0.33-0.35). The arm that could refute it: lambda = 0.05, which puts the 4v2 ratio back at 2v1's
-# (0.1 x 0.35 / 0.70). If it scores no better than the default, the BC term's direction costs on
-# 4v2, not its size. The default and w/o BC term at 4v2 are the confirm preset's cells (action=adopt:
-# the same resolved configs); the arm is one switch off the default, at the confirm preset's 4v2
-# budget and evaluations, untuned otherwise.
-#   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm 'adopt.groups=[sdamarl,sdamarl_no_bc]'
+# default, while on 2v1 the BC term pays 5 points. The instrument says why it might: at the end of
+# training the critic's gradient on the actors (diag/grad_norm_q) is 0.4-0.9x as large on 4v2 as on
+# 2v1 (0.011-0.025 against 0.027) while the BC gradient is not (0.12-0.14 at lambda = 1 on both), so
+# the same lambda = 0.1 pulls about 1.8x as hard against the critic (diag/grad_ratio_bc_q 0.59
+# against 0.33, 5 seeds each). The arm that could refute it: lambda = 0.05, which puts the 4v2 ratio
+# back at 2v1's (0.1 x 0.33 / 0.59). If it scores no better than the default, the BC term's
+# direction costs on 4v2, not its size. The default and w/o BC term at 4v2 are the confirm preset's
+# cells (action=adopt: the same resolved configs; the three new keys are defaults that keep the
+# older code's behaviour, checked on a 40 k-frame run); the arm is one switch off the default, at
+# the confirm preset's 4v2 budget and evaluations, untuned otherwise.
+#   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
+#       'adopt.groups=[sdamarl,sdamarl_no_bc]' 'adopt.new_keys=[algo.actor_batch_priorities,harvest.store,algo.critic_batch]'
 #   python recipes/benchmark.py preset=bcweight action=run
 preset: bcweight
 scenarios: [4v2]
