@@ -37,16 +37,19 @@ def test_train_summary_keeps_the_gradient_norms_tabled_on_request(tmp_path):
     scalars = next((folder / "logs").glob("*/scalars")) / "diag"
     (scalars / "grad_norm_q.csv").write_text(_rows([9.0, 0.02, 0.04]))
     (scalars / "grad_norm_bc.csv").write_text(_rows([0.01] * 7))
+    (scalars / "bc_weight.csv").write_text(_rows([0.1, 0.1, 0.08, 0.06, 0.05, 0.05]))  # algo.bc_ratio
     s = train_summary(folder)
     assert s["diag/grad_norm_q"] == pytest.approx((9.0 + 0.02 + 0.04) / 3)  # fewer than 5 points: all
     assert s["diag/grad_norm_bc"] == pytest.approx(0.01)
+    assert s["diag/bc_weight"] == pytest.approx((0.1 + 0.08 + 0.06 + 0.05 + 0.05) / 5)  # the last 5
     other = _cell(tmp_path, "sdamarl", 1, 0.6, 320, [0.1, 0.2])  # run before the norms were kept
     train_summary(other)
     table = diagnosis_table(tmp_path, ["sdamarl"], "2v1")
     assert "| ‖g_Q‖ |" not in table and "‖g_BC‖/‖g_Q‖" in table  # not tabled unless asked
     head, _, row = diagnosis_table(tmp_path, ["sdamarl"], "2v1", norms=True).splitlines()
-    assert head.endswith("| ‖g_Q‖ | ‖g_BC‖ |")
-    assert row.endswith(f"| {(9.0 + 0.02 + 0.04) / 3:.3f} (1) | 0.010 (1) |")  # 1 of the 2 seeds kept them
+    assert head.endswith("| ‖g_Q‖ | ‖g_BC‖ | λ |")
+    # 1 of the 2 seeds kept them
+    assert row.endswith(f"| {(9.0 + 0.02 + 0.04) / 3:.3f} (1) | 0.010 (1) | 0.068 (1) |")
 
 
 def test_train_summary_keeps_the_end_of_the_logs_and_survives_their_loss(tmp_path):

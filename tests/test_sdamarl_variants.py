@@ -14,6 +14,7 @@ from recipe_runs import load_recipe, loss_params
 from tensordict import TensorDict
 from test_sdamarl_wiring import ACT, OBS, OD, N, _Run, _transitions
 
+from sdamarl.algorithms.sdamarl import balanced_bc_weight
 from sdamarl.checkpoint import load_checkpoint
 from sdamarl.networks import q_values
 
@@ -94,6 +95,61 @@ def test_bc_target_and_filter_reach_the_actor_loss_and_the_switch_sets_the_weigh
         _Run("algo.bc_target=demo")
 
 
+# ------------------------------------------------------------------------------------ algo.bc_ratio
+def test_balanced_bc_weight_by_hand():
+    # λ* = ρ λ_p / r = 0.3 * 0.1 / 0.6 = 0.05; H = 2: the geometric mean of 0.1 and 0.05
+    assert balanced_bc_weight(0.1, 0.1, 0.6, 0.3, horizon=1.0) == pytest.approx(0.05)
+    assert balanced_bc_weight(0.1, 0.1, 0.6, 0.3, horizon=2.0) == pytest.approx(math.sqrt(0.1 * 0.05))
+    # measured at a probe λ_p = 1 while λ = 0.2: λ* = 0.3 / 0.6 = 0.5, H = 4: 0.2^¾ 0.5^¼
+    assert balanced_bc_weight(0.2, 1.0, 0.6, 0.3, horizon=4.0) == pytest.approx(0.2**0.75 * 0.5**0.25)
+    assert balanced_bc_weight(0.1, 0.1, 0.01, 0.3, 1.0, bounds=(0.01, 1.0)) == 1.0  # λ* = 3, clamped
+    assert balanced_bc_weight(0.1, 0.1, 60.0, 0.3, 1.0, bounds=(0.01, 1.0)) == 0.01
+    for ratio in (math.nan, math.inf, 0.0):  # no Q gradient, no BC row: λ stays
+        assert balanced_bc_weight(0.1, 0.1, ratio, 0.3, 1.0) == 0.1
+
+
+def test_bc_ratio_moves_lambda_from_the_ratio_the_diagnostics_measure():
+    ratio = ("algo.bc_ratio=0.2", "algo.bc_weight=0.5", "algo.bc_ratio_horizon=2")
+    run = _Run(*ratio, "diagnostics.batch_size=32")
+    algo, loss = run.algo, run.algo.actor_loss
+    algo.diffusion_updates = algo.algo.ema_start
+    algo._switch_bc()
+    first = algo.diagnose()
+    r0 = first["diag/grad_ratio_bc_q"]
+    assert first["diag/bc_weight"] == 0.5  # λ before the move
+    moved = balanced_bc_weight(0.5, 0.5, r0, 0.2, 2.0, bounds=(0.05, 5.0))
+    assert moved != pytest.approx(0.5) and algo.bc_weight == pytest.approx(moved)
+    assert loss.bc_coef == pytest.approx(moved)  # the actor loss trains with the moved λ
+    # the same batch (RNG put back) probed at the new λ: the ratio is linear in λ
+    second = algo.diagnose()
+    assert second["diag/bc_weight"] == pytest.approx(moved)
+    assert second["diag/grad_ratio_bc_q"] == pytest.approx(r0 * moved / 0.5, rel=1e-4)
+    # a fresh algorithm resumes at the moved λ
+    state = algo.state_dict()
+    again = _Run(*ratio).algo
+    again.load_state_dict(state)
+    assert again.bc_weight == algo.bc_weight and again.actor_loss.bc_coef == loss.bc_coef
+    # without algo.bc_ratio λ is algo.bc_weight whatever the diagnostics measure
+    fixed = _Run("algo.bc_weight=0.5").algo
+    fixed.diffusion_updates = fixed.algo.ema_start
+    fixed.diagnose()
+    assert fixed.bc_weight == 0.5
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["algo.bc_ratio=-1"], r"algo\.bc_ratio"),
+        (["algo.bc_ratio=0.3", "algo.bc_ratio_horizon=0"], r"algo\.bc_ratio_horizon"),
+        (["algo.bc_ratio=0.3", "algo.bc_weight=0"], r"algo\.bc_weight"),
+        (["algo.bc_ratio=0.3", "diagnostics.interval=0"], r"diagnostics\.interval=0"),
+    ],
+)
+def test_bad_bc_ratio_settings_are_refused(extra, match):
+    with pytest.raises(ValueError, match=match):
+        sdamarl_recipe.configure([*TINY, *extra])
+
+
 # ------------------------------------------------------------------------------------ labels.hold
 def test_hold_labels_reach_the_labeller():
     algo = _Run("labels.hold=true", "labels.hold_threshold=0.05").algo
@@ -135,6 +191,7 @@ def test_diagnostics_are_logged_and_leave_the_run_bit_identical(tmp_path):
         "online_resample_distance",
         "ema_snapshot_weight",
         "bc_on",
+        "bc_weight",
     } <= logged
     assert not any(p.parent.name == "diag" for p in (off / "logs").rglob("*.csv"))
     with pytest.raises(ValueError, match=r"diagnostics\.interval"):

@@ -138,6 +138,66 @@ def check_loss_names(algo: DictConfig) -> None:
         resolve_loss(kind, algo[LOSS_KEYS[kind]])
 
 
+# ---- the BC weight
+#: ``algo.bc_ratio`` keeps λ within [``algo.bc_weight`` / this, ``algo.bc_weight`` × this].
+BC_RATIO_RANGE = 10.0
+
+
+def balanced_bc_weight(
+    weight: float,
+    probe_weight: float,
+    ratio: float,
+    target: float,
+    horizon: float,
+    bounds: tuple[float, float] = (0.0, math.inf),
+) -> float:
+    r"""One step of ``algo.bc_ratio`` (beyond the paper): λ towards the weight at which the BC
+    gradient on the actor parameters is ``target`` times the Q gradient.
+
+    The ratio r = ‖g_BC‖/‖g_Q‖ measured at λ_p (``probe_weight``) is linear in λ, so the weight
+    that gives the target ρ is λ* = ρ λ_p / r. The step is a geometric moving average over
+    ``horizon`` H measurements, clamped to ``bounds``:
+
+    .. math:: \lambda \leftarrow \mathrm{clip}\big(\lambda^{1 - 1/H}\,(\lambda^*)^{1/H}\big)
+
+    A ratio that is not a finite number > 0 (no Q gradient, or no BC row in the batch) leaves λ
+    as it is. Example: λ = 0.1 measured at 0.6 with ρ = 0.3 and H = 1 gives 0.05.
+
+    >>> round(balanced_bc_weight(0.1, 0.1, 0.6, 0.3, horizon=1.0), 6)
+    0.05
+    """
+    if not (math.isfinite(ratio) and ratio > 0 and weight > 0):
+        return weight
+    wanted = target * probe_weight / ratio
+    beta = 1.0 / horizon
+    moved = math.exp((1.0 - beta) * math.log(weight) + beta * math.log(wanted))
+    return min(max(moved, bounds[0]), bounds[1])
+
+
+def check_bc_ratio(cfg: DictConfig) -> None:
+    """``algo.bc_ratio`` (null, or a number > 0) needs λ > 0 to start from, the diagnostics to
+    measure the ratio (``diagnostics.interval`` > 0) and ``algo.bc_ratio_horizon`` >= 1."""
+    a = cfg.algo
+    rho = a.get("bc_ratio")
+    if rho is None:
+        return
+    if isinstance(rho, bool) or not isinstance(rho, int | float) or rho <= 0:
+        raise ValueError(f"bad value for 'algo.bc_ratio': {rho!r}; allowed: null or a number > 0")
+    h = a.get("bc_ratio_horizon", 10)
+    if isinstance(h, bool) or not isinstance(h, int | float) or h < 1:
+        raise ValueError(f"bad value for 'algo.bc_ratio_horizon': {h!r}; allowed: a number >= 1")
+    if not a.bc_weight or a.bc_weight <= 0:
+        raise ValueError(
+            f"algo.bc_ratio={rho} moves λ from algo.bc_weight, which is {a.bc_weight!r}; "
+            "allowed: a number > 0"
+        )
+    if not cfg.diagnostics.interval:
+        raise ValueError(
+            f"algo.bc_ratio={rho} measures the ratio in the diagnostics, which are off "
+            f"(diagnostics.interval={cfg.diagnostics.interval!r}); allowed: an int >= 1"
+        )
+
+
 # ---- harvest
 def make_harvest_policy(
     policy: DiffusionPolicy,
@@ -355,6 +415,7 @@ class SDAMARL(OffPolicyAlgorithm):
         h = cfg.algo.get("ema_horizon")
         if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or h <= 0):
             raise ValueError(f"bad value for 'algo.ema_horizon': {h!r}; allowed: null or a number > 0")
+        check_bc_ratio(cfg)
         abp = cfg.algo.get("actor_batch_priorities", False)
         if not isinstance(abp, bool):
             raise ValueError(f"bad value for 'algo.actor_batch_priorities': {abp!r}; allowed: true or false")
@@ -397,6 +458,7 @@ class SDAMARL(OffPolicyAlgorithm):
         h = a.get("ema_horizon")
         self.ema_decay = float(a.ema_decay) if h is None else ema_decay_for_horizon(h, int(a.ema_interval))
         self.diffusion_updates = 0
+        self.bc_weight = float(a.bc_weight)  # λ; algo.bc_ratio moves it (balanced_bc_weight)
         self._rb: SourceTaggedReplayBuffer | None = None
 
         # loss modules (registered names or module:factory) and the update steps of lines 14-21
@@ -484,10 +546,25 @@ class SDAMARL(OffPolicyAlgorithm):
         return self.diffusion and self.diffusion_updates >= self.algo.ema_start
 
     def _switch_bc(self) -> None:
-        """The one place that sets the actor loss's BC weight: ``algo.bc_weight`` when
-        :attr:`bc_on`, else 0 (a swapped-in actor loss without a BC term is left alone)."""
+        """The one place that sets the actor loss's BC weight: λ (:attr:`bc_weight`: ``algo.bc_weight``,
+        or where ``algo.bc_ratio`` has moved it) when :attr:`bc_on`, else 0 (a swapped-in actor
+        loss without a BC term is left alone)."""
         if hasattr(self.actor_loss, "bc_coef"):
-            self.actor_loss.bc_coef = float(self.algo.bc_weight) if self.bc_on else 0.0
+            self.actor_loss.bc_coef = self.bc_weight if self.bc_on else 0.0
+
+    def _balance_bc(self, probe_weight: float, ratio: float) -> None:
+        """``algo.bc_ratio``: move λ towards the weight at which ‖g_BC‖/‖g_Q‖ is the target, from
+        the ratio ``diagnose`` just measured at ``probe_weight`` (:func:`balanced_bc_weight`)."""
+        a = self.algo
+        self.bc_weight = balanced_bc_weight(
+            self.bc_weight,
+            probe_weight,
+            ratio,
+            float(a.bc_ratio),
+            float(a.bc_ratio_horizon),
+            bounds=(float(a.bc_weight) / BC_RATIO_RANGE, float(a.bc_weight) * BC_RATIO_RANGE),
+        )
+        self._switch_bc()
 
     # -------------------------------------------------------------- hooks
     def _has_harvest(self) -> bool:
@@ -556,14 +633,17 @@ class SDAMARL(OffPolicyAlgorithm):
         - ``diag/grad_cos_bc_q``, ``diag/grad_ratio_bc_q``: cosine and norm ratio ‖g_BC‖ / ‖g_Q‖ of
           the BC and −Q gradients on the DDPG actors' parameters
           (:func:`~sdamarl.diagnostics.bc_q_gradient_stats`), with the loss's own target and filter
-          and λ = ``algo.bc_weight`` (1 when that is 0: a probe of the direction while the term
-          itself is off); ``diag/bc_on`` says whether it is on;
+          and the current λ (1 when that is 0: a probe of the direction while the term
+          itself is off); ``diag/bc_on`` says whether it is on, ``diag/bc_weight`` is λ;
         - ``diag/q_prefers_target``: share of (sample, agent) rows with Q(s, a_target) > Q(s, π(s));
           ``diag/bc_share`` (rows that get BC gradient), ``diag/target_mse``,
           ``diag/action_norm``, ``diag/target_action_norm``;
         - ``diag/ema_online_distance`` against ``diag/online_resample_distance``: the EMA policy's
           actions against the online one's under the same noise, and two draws of the online one;
           ``diag/ema_snapshot_weight``: the weight the EMA still gives the copy taken at ``ema_start``.
+
+        With ``algo.bc_ratio`` set, the measured ratio then moves λ (:meth:`_balance_bc`): the one
+        case where the diagnostics change the run (the logged ratio is the one before the move).
         """
         rb, a = self._rb, self.algo
         out: dict[str, float] = {"diag/bc_on": float(self.bc_on)}
@@ -574,7 +654,8 @@ class SDAMARL(OffPolicyAlgorithm):
             has_target = a.bc_target == "stored" or self.ema_policy is not None
             if isinstance(loss, BCRegularisedActorLoss) and has_target:
                 coef, diag = loss.bc_coef, loss.diagnostics
-                loss.bc_coef, loss.diagnostics = float(a.bc_weight) or 1.0, True
+                probe = self.bc_weight or 1.0
+                loss.bc_coef, loss.diagnostics = probe, True
                 try:
                     terms = loss(batch)
                     grads = bc_q_gradient_stats(
@@ -588,6 +669,9 @@ class SDAMARL(OffPolicyAlgorithm):
                 for key in (*grads, *DIAGNOSTIC_KEYS):
                     value = grads[key] if key in grads else terms[key]
                     out[f"diag/{key}"] = float(value)
+                out["diag/bc_weight"] = self.bc_weight
+                if a.get("bc_ratio") is not None:
+                    self._balance_bc(probe, out["diag/grad_ratio_bc_q"])
             if self.ema_policy is not None:
                 obs = batch.get(OBS_KEY)
                 dist = ema_online_distance(
@@ -602,6 +686,7 @@ class SDAMARL(OffPolicyAlgorithm):
     def state_dict(self) -> dict[str, Any]:
         out = super().state_dict()
         out["diffusion_updates"] = self.diffusion_updates  # the BC switch follows from it
+        out["bc_weight"] = self.bc_weight  # λ where algo.bc_ratio moved it
         if self.ema_policy is not None:
             out["ema_policy"] = self.ema_policy.state_dict()
         if self.harvester is not None:
@@ -611,6 +696,7 @@ class SDAMARL(OffPolicyAlgorithm):
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         super().load_state_dict(state)
         self.diffusion_updates = int(state["diffusion_updates"])
+        self.bc_weight = float(state.get("bc_weight", self.algo.bc_weight))  # older checkpoints: none
         self._switch_bc()
         if self.ema_policy is not None:
             self.ema_policy.load_state_dict(state["ema_policy"])

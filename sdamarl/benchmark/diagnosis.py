@@ -53,8 +53,13 @@ DIAGNOSTIC_COLUMNS: dict[str, str] = {
 }
 #: kept in ``train.json`` beside the columns, tabled on request (``norms``): the two norms behind
 #: ``‖g_BC‖/‖g_Q‖`` (which of them moves between scenarios: docs/sdamarl_diagnosis.md, "The BC
-#: term on 4v2"). Cells run before they were kept lack them: the column counts the seeds that have.
-KEPT_SCALARS: dict[str, str] = {"diag/grad_norm_q": "‖g_Q‖", "diag/grad_norm_bc": "‖g_BC‖"}
+#: term on 4v2") and the BC weight λ at the end (``algo.bc_ratio`` moves it). Cells run before
+#: they were kept lack them: the column counts the seeds that have.
+KEPT_SCALARS: dict[str, str] = {
+    "diag/grad_norm_q": "‖g_Q‖",
+    "diag/grad_norm_bc": "‖g_BC‖",
+    "diag/bc_weight": "λ",
+}
 #: how many of the last logged points a scalar's end value averages (one batch is noisy)
 LAST_POINTS = 5
 
