@@ -10,22 +10,27 @@
 # cells (action=adopt: the same resolved configs; the three new keys are defaults that keep the
 # older code's behaviour, checked on a 40 k-frame run); the arm is one switch off the default, at
 # the confirm preset's 4v2 budget and evaluations, untuned otherwise.
+# Two arms test a remedy, each one switch off the default, on 2v1 too (the BC term must keep what
+# it pays there): lambda = 0.05 everywhere, and algo.bc_ratio = 0.33, which moves lambda so that
+# the ratio is 2v1's end value on any scenario (measured every diagnostics.interval batches).
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
-#       'adopt.groups=[sdamarl,sdamarl_no_bc]' 'adopt.new_keys=[algo.actor_batch_priorities,harvest.store,algo.critic_batch]'
+#       'adopt.groups=[sdamarl,sdamarl_no_bc]' \
+#       'adopt.new_keys=[algo.actor_batch_priorities,harvest.store,algo.critic_batch,algo.bc_ratio,algo.bc_ratio_horizon]'
 #   python recipes/benchmark.py preset=bcweight action=run
 preset: bcweight
-scenarios: [4v2]
+scenarios: [2v1, 4v2]
 seeds: [0, 1, 2, 3, 4]
-total_frames: 768000
-budgets: {4v2: 768000}
+total_frames: 480000
+budgets: {2v1: 480000, 4v2: 768000}
 evaluations: 8
 checkpoints: 4
 study_scenarios:
   diffusion_steps: []
   ablation: []
 studies:
-  main: [sdamarl, sdamarl_no_bc, sdamarl_bc_half]
+  main: [sdamarl, sdamarl_no_bc, sdamarl_bc_half, sdamarl_bc_ratio]
   diffusion_steps: []
   ablation: []
 groups:
   sdamarl_bc_half: {label: 'BC weight 0.05 (half)', algorithm: sdamarl, overrides: [algo.bc_weight=0.05]}
+  sdamarl_bc_ratio: {label: 'BC weight for ratio 0.33', algorithm: sdamarl, overrides: [algo.bc_ratio=0.33]}

@@ -270,27 +270,31 @@ def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
                 assert (run_cfg.algo.update_interval, run_cfg.algo.updates_per_step) == ratio, cell.name
 
 
-def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_4v2_runs(tmp_path):
-    """preset=bcweight adopts the default's and w/o BC term's 4v2 cells from preset=confirm: its
-    cells of those groups must be the same runs (same command), and its new arm one switch off the
-    default (lambda = 0.05)."""
+def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_runs(tmp_path):
+    """preset=bcweight adopts the default's and w/o BC term's cells from preset=confirm: its cells
+    of those groups must be the same runs (same command) on both scenarios, and each new arm one
+    switch off the default (lambda = 0.05; algo.bc_ratio = 0.33)."""
 
     def commands(preset: str) -> dict[str, list[str]]:
         cfg = bench.configure([f"preset={preset}"])
-        return {
-            c.name: cell_command(c, tmp_path / c.name, cfg, resume=False)[2:]
-            for c in plan_cells(cfg)
-            if c.scenario == "4v2"
-        }
+        return {c.name: cell_command(c, tmp_path / c.name, cfg, resume=False)[2:] for c in plan_cells(cfg)}
 
     bcw, confirm = commands("bcweight"), commands("confirm")
     arms = {name.split("/")[0] for name in bcw}
-    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half"}
-    for name, command in bcw.items():
-        if not name.startswith("sdamarl_bc_half"):
-            assert command == confirm[name], name
-    half, default = bcw["sdamarl_bc_half/4v2/seed0"], bcw["sdamarl/4v2/seed0"]
-    assert [a for a in half if a not in default and not a.startswith("out_dir=")] == ["algo.bc_weight=0.05"]
+    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half", "sdamarl_bc_ratio"}
+    assert {name.split("/")[1] for name in bcw} == {"2v1", "4v2"}
+    adopted = [name for name in bcw if name.split("/")[0] in ("sdamarl", "sdamarl_no_bc")]
+    assert len(adopted) == 20
+    for name in adopted:
+        assert bcw[name] == confirm[name], name
+    for scenario in ("2v1", "4v2"):
+        default = bcw[f"sdamarl/{scenario}/seed0"]
+        for arm, switch in (
+            ("sdamarl_bc_half", "algo.bc_weight=0.05"),
+            ("sdamarl_bc_ratio", "algo.bc_ratio=0.33"),
+        ):
+            command = bcw[f"{arm}/{scenario}/seed0"]
+            assert [a for a in command if a not in default and not a.startswith("out_dir=")] == [switch]
 
 
 @pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it

@@ -1,6 +1,7 @@
 preset: bcweight
 scenarios:
 - 4v2
+- 2v1
 seeds:
 - 0
 - 1
@@ -8,8 +9,9 @@ seeds:
 - 3
 - 4
 seeds_per_scenario: {}
-total_frames: 768000
+total_frames: 480000
 budgets:
+  2v1: 480000
   4v2: 768000
 evaluations: 8
 checkpoints: 4
@@ -23,6 +25,7 @@ studies:
   - sdamarl
   - sdamarl_no_bc
   - sdamarl_bc_half
+  - sdamarl_bc_ratio
   diffusion_steps: []
   ablation: []
 groups:
@@ -93,6 +96,11 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.bc_weight=0.05
+  sdamarl_bc_ratio:
+    label: BC weight for ratio 0.33
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_ratio=0.33
 robustness:
   current:
   - 0.0
