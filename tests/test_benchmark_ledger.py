@@ -312,6 +312,10 @@ def test_a_run_of_a_few_cells_never_shrinks_the_ledgers_selection(tmp_path):
     both = OmegaConf.load(other / "benchmark.yaml")
     assert list(both.studies.main) == ["maddpg", "matd3"] and list(both.seeds) == [7, 1]
     assert list(both.studies.ablation) == []
+    # per-scenario budgets: a run that names fewer scenarios (or an older preset file) keeps the rest
+    saved = OmegaConf.merge(full, {"budgets": {"2v1": 1000, "4v2": 2000}})
+    kept = ledger_config(OmegaConf.merge(full, {"budgets": {"4v2": 2000}}), saved)
+    assert dict(kept.budgets) == {"2v1": 1000, "4v2": 2000}
 
 
 def test_publish_of_cells_without_a_commit_needs_one(tmp_path):

@@ -62,7 +62,15 @@ CELL_FILES = ("metrics.json", "curve.json", "robustness.json", "phases.json", TR
 #: benchmark config keys that say where and how this machine runs, not what a cell is
 MACHINE_KEYS = ("out_dir", "ledger", "action", "publish", "runner", "commit", "adopt")
 #: what a run selects of a preset: a ledger's ``benchmark.yaml`` holds the union over its runs
-SELECTION_KEYS = ("scenarios", "seeds", "seeds_per_scenario", "studies", "study_scenarios", "groups")
+SELECTION_KEYS = (
+    "scenarios",
+    "seeds",
+    "seeds_per_scenario",
+    "studies",
+    "study_scenarios",
+    "groups",
+    "budgets",  # per scenario: a run of one scenario keeps the others' budgets
+)
 #: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
 CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished")
 _ABSOLUTE = re.compile(r"(?<![\w.<>-])/[^\s,;:'\"\]]+")
@@ -92,9 +100,10 @@ def ledger_config(cfg: DictConfig, saved: DictConfig | None = None) -> DictConfi
 
     With ``saved`` (the ledger's current ``benchmark.yaml``), the selection is the union of the
     saved one and ``cfg``'s (:data:`SELECTION_KEYS`, the saved items first): a run of a few studies,
-    groups, seeds or scenarios into a ledger never shrinks what it says the ledger holds. The cell
-    definitions (budgets, overrides...) are ``cfg``'s; the caller has checked that they are the
-    saved ones (``frozen_changes``)."""
+    groups, seeds or scenarios into a ledger never shrinks what it says the ledger holds, and the
+    budgets of scenarios ``cfg`` does not name are kept. The cell definitions (a group's
+    overrides, a scenario's budget...) are ``cfg``'s where both name them; the caller has checked
+    that they are the saved ones (``frozen_changes``)."""
     plain = OmegaConf.to_container(cfg, resolve=True)
     out = {k: v for k, v in plain.items() if k not in MACHINE_KEYS}
     if saved is not None:
