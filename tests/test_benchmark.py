@@ -207,7 +207,11 @@ def test_smoke_preset_end_to_end(tmp_path):
     assert "14 done here, 0 resumable, 0 failed, 0 pending" in proc.stdout
     data = load_benchmark(tmp_path)
     assert len(data.records) == 14 and all(r.done for r in data.records)
+    import torch
+
     for r in data.records:
+        info = json.loads((r.folder / "cell.json").read_text())
+        assert info["platform"]["torch"] == torch.__version__ and info["platform"]["cpu"]
         assert (r.folder / "config.yaml").exists() and (r.folder / "checkpoint.pt").exists()
         assert len(r.curve) == 2 and all(math.isfinite(e["wall_s"]) for e in r.curve)  # 2 evaluations
         assert set(r.robustness) == {"current_x0.0", "current_x1.0", "current_x3.0", "sonar_noise_x2.0"}

@@ -35,7 +35,7 @@ from sdamarl.benchmark.ledger import (
     neutral,
     publish,
 )
-from sdamarl.benchmark.provenance import code_version, is_older, newest, resumed_on
+from sdamarl.benchmark.provenance import code_version, is_older, newest, platform_info, resumed_on
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
 from tests.recipe_runs import ROOT, load_recipe
 
@@ -220,6 +220,7 @@ def _fake_cell(root: Path, group: str = "maddpg", seed: int = 0, code: dict | No
     OmegaConf.save(OmegaConf.create(run_cfg), folder / "config.yaml")
     info = {
         "status": "done", "returncode": 0, "wall_s": 12.5, "resumed": False, "host": "machine-7",
+        "platform": {"cpu": "Some CPU", "torch": "2.15.0"},
         "command": ["/opt/py/bin/python3", f"{REPO}/recipes/{group}.py", f"out_dir={folder}", "seed=0"],
         "finished": "2026-12-01T10:00:00", **({"code": code} if code else {}),
     }  # fmt: skip
@@ -272,6 +273,7 @@ def test_publish_round_trip_keeps_the_small_files_and_no_machine_paths(tmp_path)
     info = json.loads((target / "cell.json").read_text())
     assert info["command"] == ["python", "recipes/maddpg.py", "out_dir=<cell>", "seed=0"]
     assert info["code"] == code and info["frames"] == 400 and info["wall_s"] == 12.5
+    assert info["platform"] == {"cpu": "Some CPU", "torch": "2.15.0"} and "host" not in info
     run_cfg = OmegaConf.load(target / "config.yaml")
     assert run_cfg.out_dir is None and run_cfg.resume is None and run_cfg.algo.loss == "x.py:f"
     saved = OmegaConf.load(ledger / "benchmark.yaml")
@@ -316,6 +318,21 @@ def test_a_run_of_a_few_cells_never_shrinks_the_ledgers_selection(tmp_path):
     saved = OmegaConf.merge(full, {"budgets": {"2v1": 1000, "4v2": 2000}})
     kept = ledger_config(OmegaConf.merge(full, {"budgets": {"4v2": 2000}}), saved)
     assert dict(kept.budgets) == {"2v1": 1000, "4v2": 2000}
+
+
+def test_platform_info_names_the_builds_and_the_cpu_without_the_host():
+    import platform
+    import socket
+
+    import tensordict
+    import torch
+    import torchrl
+
+    info = platform_info()
+    assert set(info) == {"cpu", "machine", "python", "torch", "torchrl", "tensordict"}
+    assert info["torch"] == torch.__version__ and info["torchrl"] == torchrl.__version__
+    assert info["tensordict"] == tensordict.__version__ and info["python"] == platform.python_version()
+    assert info["cpu"] and socket.gethostname() not in info.values()
 
 
 def test_publish_of_cells_without_a_commit_needs_one(tmp_path):

@@ -30,7 +30,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from sdamarl.benchmark.provenance import code_version, resumed_on
+from sdamarl.benchmark.provenance import code_version, platform_info, resumed_on
 from sdamarl.benchmark.records import budget, cell_folder, group_scenarios, scenario_seeds
 
 __all__ = ["REPO", "Cell", "cell_command", "plan_cells", "run_cell", "stop_live_cells"]
@@ -160,6 +160,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
         "resumed": resume,
         "command": command,
         "code": version,
+        "platform": platform_info(),  # the same code repeats a run only on the same platform
         "host": socket.gethostname(),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }

@@ -72,7 +72,7 @@ SELECTION_KEYS = (
     "budgets",  # per scenario: a run of one scenario keeps the others' budgets
 )
 #: the cell.json keys the ledger keeps (plus "frames", "command" and "code")
-CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished")
+CELL_KEYS = ("status", "returncode", "wall_s", "resumed", "finished", "platform")
 _ABSOLUTE = re.compile(r"(?<![\w.<>-])/[^\s,;:'\"\]]+")
 
 

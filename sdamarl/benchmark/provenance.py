@@ -15,6 +15,10 @@ when its training process starts:
   fingerprint then does not say exactly what ran); ``None`` where unknown (a commit given by hand).
 - ``earlier``: the commits of earlier pieces of a cell resumed on other code (absent otherwise).
 
+Beside ``code``, ``cell.json`` records :func:`platform_info`: the CPU model and the Python and
+library builds. The same code and seed repeat a cell bit for bit on one machine, not across
+machines (docs/benchmark.md, "The code a cell ran on"): this says whether two cells could.
+
 **Older code.** Among a set of cells (a preset's ledger), the newest code is that of the cell whose
 commit has the latest commit time (ties: the larger sha, so every clone picks the same one). A cell
 ran on older code when its fingerprint differs from the newest one's, or when part of it was trained
@@ -26,12 +30,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import platform
 import subprocess
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CODE_PATHS", "code_version", "is_older", "newest", "resumed_on"]
+__all__ = ["CODE_PATHS", "code_version", "is_older", "newest", "platform_info", "resumed_on"]
 
 #: the folders whose content decides a cell's numbers (their git trees make the fingerprint)
 CODE_PATHS = ("sdamarl", "envs", "recipes")
@@ -66,6 +71,35 @@ def code_version(repo: str | Path, commit: str = "HEAD") -> dict[str, Any] | Non
         "commit_time": when,
         "code": hashlib.sha1(listing.encode()).hexdigest()[:12],
         "dirty": dirty,
+    }
+
+
+def _cpu_model() -> str:
+    """The CPU's model name (Linux ``/proc/cpuinfo``; else :func:`platform.processor`)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def platform_info() -> dict[str, str]:
+    """What besides the code decides a cell's floating-point results: ``cpu`` (model name),
+    ``machine`` (architecture), ``python``, ``torch``, ``torchrl``, ``tensordict`` (versions, the
+    build's tag included). No host name or path: it goes into the committed ledger."""
+    import tensordict
+    import torch
+    import torchrl
+
+    return {
+        "cpu": _cpu_model(),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "torch": str(torch.__version__),
+        "torchrl": str(torchrl.__version__),
+        "tensordict": str(tensordict.__version__),
     }
 
 
