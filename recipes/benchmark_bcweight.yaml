@@ -15,7 +15,7 @@
 # the ratio is 2v1's end value on any scenario (measured every diagnostics.interval batches).
 # Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, the default
 # 59.1): the size costs there. On 2v1 both remedies lose the BC term's gain: lambda = 0.05
-# 56.4-62.9 % (4 seeds), bc_ratio 61.1 +- 1.4 % (3 seeds), against the default's 64.9 +- 1.3 %
+# 60.1 +- 2.4 % (5 seeds), bc_ratio 61.1 +- 1.4 % (3 seeds), against the default's 64.9 +- 1.3 %
 # and w/o BC term's 59.9 +- 1.4 %. The default keeps lambda = 0.1.
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
 #       'adopt.groups=[sdamarl,sdamarl_no_bc]' \
