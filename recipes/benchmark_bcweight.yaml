@@ -32,9 +32,12 @@ study_scenarios:
   diffusion_steps: []
   ablation: []
 studies:
-  main: [sdamarl, sdamarl_no_bc, sdamarl_bc_half, sdamarl_bc_ratio]
+  main: [sdamarl, sdamarl_no_bc, sdamarl_bc_half, sdamarl_bc_ratio, sdamarl_rerun]
   diffusion_steps: []
   ablation: []
 groups:
   sdamarl_bc_half: {label: 'BC weight 0.05 (half)', algorithm: sdamarl, overrides: [algo.bc_weight=0.05]}
   sdamarl_bc_ratio: {label: 'BC weight for ratio 0.33', algorithm: sdamarl, overrides: [algo.bc_ratio=0.33]}
+  # the default itself, run again on the machine of the arms: the adopted default's cells ran in
+  # other sessions and a cell repeats bit for bit only on one platform (docs/benchmark.md)
+  sdamarl_rerun: {label: 'SDA-MARL, rerun beside the arms', algorithm: sdamarl, overrides: []}

@@ -285,7 +285,7 @@ def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_runs(tmp_path):
 
     bcw, confirm = commands("bcweight"), commands("confirm")
     arms = {name.split("/")[0] for name in bcw}
-    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half", "sdamarl_bc_ratio"}
+    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half", "sdamarl_bc_ratio", "sdamarl_rerun"}
     assert {name.split("/")[1] for name in bcw} == {"2v1", "4v2"}
     adopted = [name for name in bcw if name.split("/")[0] in ("sdamarl", "sdamarl_no_bc")]
     assert len(adopted) == 20
@@ -299,6 +299,10 @@ def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_runs(tmp_path):
         ):
             command = bcw[f"{arm}/{scenario}/seed0"]
             assert [a for a in command if a not in default and not a.startswith("out_dir=")] == [switch]
+        rerun = bcw[f"sdamarl_rerun/{scenario}/seed0"]  # the default, run again
+        assert [a for a in rerun if not a.startswith("out_dir=")] == [
+            a for a in default if not a.startswith("out_dir=")
+        ]
 
 
 @pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it
