@@ -26,6 +26,7 @@ studies:
   - sdamarl_no_bc
   - sdamarl_bc_half
   - sdamarl_bc_ratio
+  - sdamarl_rerun
   diffusion_steps: []
   ablation: []
 groups:
@@ -101,6 +102,10 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.bc_ratio=0.33
+  sdamarl_rerun:
+    label: SDA-MARL, rerun beside the arms
+    algorithm: sdamarl
+    overrides: []
 robustness:
   current:
   - 0.0
