@@ -14,9 +14,10 @@
 # it pays there): lambda = 0.05 everywhere, and algo.bc_ratio = 0.33, which moves lambda so that
 # the ratio is 2v1's end value on any scenario (measured every diagnostics.interval batches).
 # Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, the default
-# 59.1): the size costs there. On 2v1 both remedies lose the BC term's gain: lambda = 0.05
-# 60.1 +- 2.4 % (5 seeds), bc_ratio 61.1 +- 1.4 % (3 seeds), against the default's 64.9 +- 1.3 %
-# and w/o BC term's 59.9 +- 1.4 %. The default keeps lambda = 0.1.
+# 59.1): the size costs there. On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % (5 seeds) and bc_ratio
+# 61.1 +- 1.4 % (3 seeds): below the default's ledger cells (64.9 +- 1.3 %), not told apart from
+# the default rerun on the arms' machine (sdamarl_rerun, 62.5 +- 4.3 %, 3 seeds). The default keeps
+# lambda = 0.1 until the rerun has 5 seeds.
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
 #       'adopt.groups=[sdamarl,sdamarl_no_bc]' \
 #       'adopt.new_keys=[algo.actor_batch_priorities,harvest.store,algo.critic_batch,algo.bc_ratio,algo.bc_ratio_horizon]'
