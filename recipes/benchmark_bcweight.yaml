@@ -16,11 +16,11 @@
 # Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, the default
 # 59.1): the size costs there. On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % (5 seeds) and bc_ratio
 # 61.1 +- 1.4 % (3 seeds): below the default's ledger cells (64.9 +- 1.3 %), not told apart from
-# the default rerun on the arms' machine (sdamarl_rerun, 62.5 +- 4.3 %, 3 seeds). The default keeps
-# lambda = 0.1 until the rerun has 5 seeds.
+# the default rerun on the arms' machine (sdamarl_rerun, 62.2 +- 3.1 %, 5 seeds). The default keeps
+# lambda = 0.1 until more same-machine seeds decide.
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
 #       'adopt.groups=[sdamarl,sdamarl_no_bc]' \
-#       'adopt.new_keys=[algo.actor_batch_priorities,harvest.store,algo.critic_batch,algo.bc_ratio,algo.bc_ratio_horizon]'
+#       'adopt.new_keys=[eval.video,eval.video_fps,algo.lr_scale,algo.actor_batch_priorities,harvest.store,algo.critic_batch,algo.bc_ratio,algo.bc_ratio_horizon]'
 #   python recipes/benchmark.py preset=bcweight action=run
 preset: bcweight
 scenarios: [2v1, 4v2]

@@ -26,7 +26,7 @@ algo:
                          #   bc_weight, stays within [bc_weight/10, 10 bc_weight]); null: λ = bc_weight
   bc_ratio_horizon: 10   # measurements of the ratio that λ's geometric moving average spans
                          #   (preset=bcweight, ratio 0.33: 61.1 +- 1.4 % on 2v1, 3 seeds; the fixed λ's rerun on the
-                         #   same machine 62.5 +- 4.3 %; docs/sdamarl_diagnosis.md, "The BC term on 4v2")
+                         #   same machine 62.2 +- 3.1 %, 5 seeds; docs/sdamarl_diagnosis.md, "The BC term on 4v2")
   bc_filter: false       # Q-filter (Nair et al. 2018): clone only where Q(s, a_target) > Q(s, pi(s))
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
   diffusion_steps: 5     # T

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import cell_command, cell_state, plan_cells, run_cell
@@ -207,8 +208,6 @@ def test_smoke_preset_end_to_end(tmp_path):
     assert "14 done here, 0 resumable, 0 failed, 0 pending" in proc.stdout
     data = load_benchmark(tmp_path)
     assert len(data.records) == 14 and all(r.done for r in data.records)
-    import torch
-
     for r in data.records:
         info = json.loads((r.folder / "cell.json").read_text())
         assert info["platform"]["torch"] == torch.__version__ and info["platform"]["cpu"]
