@@ -31,6 +31,7 @@ from __future__ import annotations
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import SCENARIOS
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summarize_states
 from sdamarl.benchmark.ledger import adopt as adopt_cells
-from sdamarl.benchmark.ledger import in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
+from sdamarl.benchmark.ledger import drift, in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.ledger import write_config as write_ledger_config
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
@@ -208,7 +209,39 @@ def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
         print(f"  failed: {name} (see {shown(root)}/cells/{name}.log)")
     if ledger is not None and states["done"]:
         print(f"  {len(states['done'])} finished cells are not in the ledger yet: action=publish")
+    if ledger is not None:
+        print_drift(drift(ledger, plan_cells(cfg), lambda c: run_config(c, cfg)))
     return states
+
+
+def print_drift(moved: dict[str, dict[str, Any]], shown_at_most: int = 4) -> None:
+    """What :func:`sdamarl.benchmark.ledger.drift` found, a line per kind: ledger cells whose config
+    differs from the one they resolve to now, then those that lack keys added since they ran."""
+
+    def kinds(part: str, fmt: Callable[[str, Any], str]) -> tuple[list[str], list[str]]:
+        names = [n for n, d in moved.items() if d[part]]
+        count: dict[str, int] = {}
+        for n in names:
+            for key, value in moved[n][part].items():
+                count[fmt(key, value)] = count.get(fmt(key, value), 0) + 1
+        ranked = sorted(count, key=lambda k: -count[k])
+        return names, [f"{k} ({count[k]})" for k in ranked[:shown_at_most]] + (
+            [f"{len(ranked) - shown_at_most} more"] if len(ranked) > shown_at_most else []
+        )
+
+    names, what = kinds("changed", lambda k, v: f"{k}: {v[0]!r} there, {v[1]!r} now")
+    if names:
+        print(
+            f"  {len(names)} ledger cells ran another config than they resolve to now, and still count as "
+            f"done (e.g. {names[0]}): {'; '.join(what)}. To measure the new config, run those cells "
+            "into a ledger of their own or remove them from this one"
+        )
+    names, what = kinds("added", lambda k, v: f"{k}={v}")
+    if names:
+        print(
+            f"  {len(names)} ledger cells ran before keys that their config sets now: {'; '.join(what)}. "
+            "They measure the config of now only where each of those defaults keeps the run as it was"
+        )
 
 
 def run(root: Path, cfg: DictConfig) -> list[dict]:

@@ -27,6 +27,8 @@ from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
 from sdamarl.benchmark.ledger import (
+    config_changes,
+    drift,
     in_ledger,
     ledger_cell,
     ledger_config,
@@ -502,6 +504,48 @@ def test_publish_true_writes_the_docs_from_the_ledger(tmp_path):
     bench.report(bench.benchmark_folder(cfg), cfg, REPORT_ARGV, docs=docs)
     assert (docs / "results.md").exists() and (docs / "figures" / "benchmark" / "phases_2v1.png").exists()
     assert math.isfinite((docs / "results.md").stat().st_size)
+
+
+def test_config_changes_by_hand():
+    old = {"algo": {"lr": 0.1, "tau": 0.01, "bc": None}, "seed": 0}
+    new = {"algo": {"lr": 0.1, "bc": 0.33, "horizon": 10}, "seed": 0}
+    changed, added = config_changes(old, new)
+    assert changed == {"algo.bc": ("None", 0.33), "algo.tau": (0.01, "(absent)")}
+    assert added == {"algo.horizon": 10}
+    assert config_changes(old, old) == ({}, {})
+
+
+def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolves_to(tmp_path, capsys):
+    """A ledger cell counts as done whatever config it ran: after a recipe default changes,
+    action=status says which cells ran the old value (and which predate a key added since), so a
+    changed default cannot hide behind old cells."""
+    argv = ["preset=smoke", f"ledger={tmp_path / 'ledger'}", f"out_dir={tmp_path / 'out'}", *ONE_CELL]
+    cfg = bench.configure(argv)
+    (cell,) = plan_cells(cfg)
+    here = tmp_path / "ledger" / "smoke"
+    there = ledger_cell(here, cell.group, cell.scenario, cell.seed)
+    shutil.copytree(FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0", there)
+    shutil.copyfile(FIXTURE / "smoke" / "benchmark.yaml", here / "benchmark.yaml")
+    resolve = lambda c: bench.run_config(c, cfg)  # noqa: E731
+    run_cfg = OmegaConf.create(ledger_run_config(resolve(cell)))
+    (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    assert drift(here, [cell], resolve) == {}  # the same run: nothing to say
+    bench.main([*argv, "action=status"])
+    assert "ledger cells ran" not in capsys.readouterr().out
+
+    OmegaConf.update(run_cfg, "algo.lr", 0.5)  # the cell ran lr 0.5; the recipe now says 0.001
+    del run_cfg.eval["video"]  # and before eval.video existed
+    (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    moved = drift(here, [cell], resolve)
+    assert moved == {
+        "maddpg/2v1/seed0": {"changed": {"algo.lr": (0.5, 0.001)}, "added": {"eval.video": False}}
+    }
+    bench.main([*argv, "action=status"])
+    out = capsys.readouterr().out
+    assert "1 ledger cells ran another config than they resolve to now" in out
+    assert "algo.lr: 0.5 there, 0.001 now (1)" in out and "(e.g. maddpg/2v1/seed0)" in out
+    assert "1 ledger cells ran before keys that their config sets now: eval.video=False (1)" in out
+    assert in_ledger(here, cell)  # said, not removed: the ledger loses nothing
 
 
 def test_adopt_copies_another_ledgers_cell_only_when_it_is_the_same_run(tmp_path, capsys):

@@ -18,6 +18,7 @@ reads ``<cell>``, paths inside the repository are relative to it and any other a
     ledger = ledger_folder(cfg)               # None when cfg.ledger is null
     publish(root, ledger, cfg, cells)         # copy the finished cells of the benchmark folder root
     adopt(source, ledger, cells, groups, resolve)   # copy another ledger's cells that are the same runs
+    drift(ledger, cells, resolve)             # ledger cells that ran another config than they resolve to now
     data = load_ledger(ledger, cfg)           # BenchmarkData of cfg's cells, from the ledger alone
 """
 
@@ -45,6 +46,8 @@ __all__ = [
     "MACHINE_KEYS",
     "SELECTION_KEYS",
     "adopt",
+    "config_changes",
+    "drift",
     "in_ledger",
     "ledger_cell",
     "ledger_config",
@@ -273,6 +276,46 @@ def write_config(ledger: str | Path, cfg: DictConfig) -> None:
     _write_if_changed(ledger / "benchmark.yaml", OmegaConf.to_yaml(ledger_config(cfg, saved)))
 
 
+#: how :func:`config_changes` shows a key one of the two configs lacks
+ABSENT = "(absent)"
+
+
+def config_changes(old: Any, new: Any) -> tuple[dict[str, tuple[Any, Any]], dict[str, Any]]:
+    """How the run config ``new`` differs from ``old`` (configs or nested dicts), key by flat key
+    (``algo.lr``): ``changed`` maps a key whose value differs, or that ``new`` lacks, to ``(old
+    value, new value)`` (:data:`ABSENT` for the missing one); ``added`` maps a key that only ``new``
+    has (one the code of ``old`` did not have yet) to its value.
+
+    >>> config_changes({"algo": {"lr": 0.1, "tau": 0.01}}, {"algo": {"lr": 0.2, "bc": None}})
+    ({'algo.lr': (0.1, 0.2), 'algo.tau': (0.01, '(absent)')}, {'algo.bc': 'None'})
+    """
+    before, after = flat_hparams(old), flat_hparams(new)
+    changed = {k: (v, after.get(k, ABSENT)) for k, v in before.items() if after.get(k, ABSENT) != v}
+    added = {k: v for k, v in after.items() if k not in before}
+    return dict(sorted(changed.items())), dict(sorted(added.items()))
+
+
+def drift(
+    ledger: str | Path, cells: Sequence[Cell], resolve: Callable[[Cell], Any]
+) -> dict[str, dict[str, Any]]:
+    """The cells of ``cells`` done in ``ledger`` whose ``config.yaml`` is not the run config they
+    resolve to now (``resolve(cell)``: a recipe default changed since they ran, or a key was added):
+    ``{cell name: {"changed": ..., "added": ...}}`` of :func:`config_changes`, only cells with
+    either. A ledger cell counts as done whatever its config, so this is how a changed default
+    shows which cells no longer measure it."""
+    out: dict[str, dict[str, Any]] = {}
+    for c in cells:
+        if not in_ledger(ledger, c):
+            continue
+        saved = ledger_cell(ledger, c.group, c.scenario, c.seed) / "config.yaml"
+        if not saved.exists():  # a cell published before the ledger kept configs
+            continue
+        changed, added = config_changes(OmegaConf.load(saved), ledger_run_config(resolve(c)))
+        if changed or added:
+            out[c.name] = {"changed": changed, "added": added}
+    return out
+
+
 def adopt(
     source: str | Path,
     ledger: str | Path,
@@ -306,19 +349,11 @@ def adopt(
         if cell_state(there) != "done":
             out["not in source"].append(c.name)
             continue
-        old = flat_hparams(OmegaConf.load(there / "config.yaml"))  # {"algo.lr": 0.001, ...}
-        new = flat_hparams(ledger_run_config(resolve(c)))
-        missing = object()
-        differ = sorted(
-            k
-            for k in set(old) | set(new)
-            if old.get(k, missing) != new.get(k, missing) and not (k in new_keys and k not in old)
-        )
-        if differ:
+        changed, added = config_changes(OmegaConf.load(there / "config.yaml"), ledger_run_config(resolve(c)))
+        changed.update({k: (ABSENT, v) for k, v in added.items() if k not in new_keys})
+        if changed:
             where = f"{groups[c.group]}/{c.scenario}/seed{c.seed}"
-            keys = ", ".join(
-                f"{k}: {old.get(k, '(absent)')!r} there, {new.get(k, '(absent)')!r} here" for k in differ[:6]
-            )
+            keys = ", ".join(f"{k}: {o!r} there, {n!r} here" for k, (o, n) in sorted(changed.items())[:6])
             log(f"  not adopted: {c.name} differs from {where} in {keys}")
             out["differ"].append(c.name)
             continue
