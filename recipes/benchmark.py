@@ -28,6 +28,7 @@ preset ``<name>_<variant>`` is merged over preset ``<name>``.
 
 from __future__ import annotations
 
+import copy
 import shutil
 import sys
 import time
@@ -37,13 +38,23 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import SCENARIOS
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summarize_states
 from sdamarl.benchmark.ledger import adopt as adopt_cells
-from sdamarl.benchmark.ledger import drift, in_ledger, ledger_folder, load_ledger, merged_data, neutral, shown
+from sdamarl.benchmark.ledger import (
+    drift,
+    in_ledger,
+    ledger_folder,
+    ledger_run_config,
+    load_ledger,
+    merged_data,
+    neutral,
+    shown,
+)
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.ledger import write_config as write_ledger_config
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
@@ -154,12 +165,37 @@ def configure(argv: list[str]) -> DictConfig:
 def frozen_changes(old: DictConfig, new: DictConfig) -> list[str]:
     """The :data:`FROZEN` keys and groups that differ between the config of existing cells
     (``old``) and ``new``; a budget counts on every scenario ``old`` plans (where its cells may be),
-    as ``budgets.<scenario>``."""
+    as ``budgets.<scenario>``. A group whose definition differs but whose every cell resolves to
+    the same run config under both (:func:`same_runs`: a new label, an override that pins what the
+    recipe already does) is not a change."""
     changed = [k for k in FROZEN if k != "budgets" and OmegaConf.select(old, k) != OmegaConf.select(new, k)]
     planned = dict.fromkeys([*old.scenarios, *(s for ss in group_scenarios(old).values() for s in ss)])
     changed += [f"budgets.{sc}" for sc in planned if budget(old, sc) != budget(new, sc)]
-    changed += [f"groups.{g}" for g in old.groups if g in new.groups and old.groups[g] != new.groups[g]]
+    changed += [
+        f"groups.{g}"
+        for g in old.groups
+        if g in new.groups and old.groups[g] != new.groups[g] and not same_runs(old, new, g)
+    ]
     return changed
+
+
+def same_runs(old: DictConfig, new: DictConfig, group: str) -> bool:
+    """Whether ``group`` defined as in ``old`` and as in ``new`` is the same runs: every cell of it
+    that ``new`` plans resolves to the same run config (:func:`run_config`) with either definition.
+    So a group can be relabelled, or pin a recipe default's value before that default changes
+    (``algo.bc_ratio=null``), without starting its ledger anew; a change of what runs cannot."""
+    mixed = copy.deepcopy(new)
+    OmegaConf.update(mixed, f"groups.{group}", old.groups[group], merge=False)
+    try:
+        before = {c.name: c for c in plan_cells(mixed) if c.group == group}
+        after = [c for c in plan_cells(new) if c.group == group]
+        return all(
+            c.name in before
+            and ledger_run_config(run_config(c, new)) == ledger_run_config(run_config(before[c.name], mixed))
+            for c in after
+        )
+    except (ValueError, KeyError, TypeError, OmegaConfBaseException):  # the old definition no longer resolves
+        return False
 
 
 def _check_same_cells(old: DictConfig, cfg: DictConfig, what: str, instead: str) -> None:
@@ -182,6 +218,8 @@ def benchmark_folder(cfg: DictConfig) -> Path:
     if ledger is not None and (ledger / "benchmark.yaml").exists():
         saved = OmegaConf.load(ledger / "benchmark.yaml")
         _check_same_cells(saved, cfg, f"the ledger {shown(ledger)} holds cells", instead)
+        if any(g in saved.groups and saved.groups[g] != cfg.groups[g] for g in cfg.groups):
+            write_ledger_config(ledger, cfg)  # the same runs, defined anew (same_runs): the ledger says so
     elif ledger is not None and cfg.ledger == OmegaConf.load(HERE / "benchmark.yaml").ledger:
         committed = configure([f"preset={cfg.preset}"])
         _check_same_cells(

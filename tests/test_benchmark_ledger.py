@@ -367,6 +367,29 @@ def test_a_ledger_with_other_budgets_refuses_the_run(tmp_path):
         bench.benchmark_folder(_one_cell_cfg(tmp_path, f"out_dir={tmp_path / 'other'}"))
 
 
+def test_a_group_defined_anew_as_the_same_runs_keeps_its_ledger(tmp_path):
+    """A group's new label, or an override that pins what its recipe already does (before that
+    default changes), leaves its cells the same runs: the ledger accepts it and records the new
+    definition; an override that changes a run refuses, naming the group."""
+    cfg = _one_cell_cfg(tmp_path)
+    ledger = tmp_path / "ledger" / "smoke"
+    publish(tmp_path / "bench", ledger, cfg, [])  # the ledger's benchmark.yaml
+    relabelled = "groups.maddpg={label: MADDPG (relabelled), algorithm: maddpg}"
+    pinned = "groups.maddpg={label: MADDPG, algorithm: maddpg, overrides: [algo.lr=0.001, algo.tau=0.01]}"
+    changed = "groups.maddpg={label: MADDPG, algorithm: maddpg, overrides: [algo.lr=0.5]}"
+    saved = OmegaConf.load(ledger / "benchmark.yaml")
+    assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, relabelled)) == []
+    assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, pinned)) == []
+    assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, changed)) == ["groups.maddpg"]
+    assert bench.same_runs(saved, _one_cell_cfg(tmp_path, pinned), "maddpg")
+    assert not bench.same_runs(saved, _one_cell_cfg(tmp_path, changed), "maddpg")
+    bench.benchmark_folder(_one_cell_cfg(tmp_path, relabelled))
+    assert OmegaConf.load(ledger / "benchmark.yaml").groups.maddpg.label == "MADDPG (relabelled)"
+    with pytest.raises(ValueError, match=r"the ledger .* changes \['groups\.maddpg'\].*would mix configs"):
+        bench.benchmark_folder(_one_cell_cfg(tmp_path, changed, f"out_dir={tmp_path / 'other'}"))
+    assert OmegaConf.load(ledger / "benchmark.yaml").groups.maddpg.label == "MADDPG (relabelled)"  # kept
+
+
 def test_the_committed_ledger_holds_the_preset_as_committed(tmp_path):
     """An exploration at other budgets may not fill results/<preset>/, even before its first cell."""
     bench.benchmark_folder(bench.configure(["preset=quick", f"out_dir={tmp_path / 'a'}", "seeds=[0]"]))  # ok
