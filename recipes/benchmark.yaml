@@ -49,9 +49,11 @@ groups:
   sdamarl_T10: {label: SDA-MARL T=10, algorithm: sdamarl, overrides: [algo.diffusion_steps=10], params: {diffusion_steps: 10}}
   sdamarl_T20: {label: SDA-MARL T=20, algorithm: sdamarl, overrides: [algo.diffusion_steps=20], params: {diffusion_steps: 20}}
   sdamarl_T50: {label: SDA-MARL T=50, algorithm: sdamarl, overrides: [algo.diffusion_steps=50], params: {diffusion_steps: 50}}
-  sdamarl_no_diffusion: {label: w/o diffusion, algorithm: sdamarl, overrides: [algo.diffusion=false]}
-  sdamarl_no_supervision: {label: w/o supervision, algorithm: sdamarl, overrides: [algo.supervised=false]}
-  sdamarl_no_bc: {label: w/o BC term, algorithm: sdamarl, overrides: [algo.bc_weight=0.0]}
+  # the ablations pin algo.bc_ratio=null: the ratio rule has no BC gradient to move in any of them
+  # (identical logs with and without it), so their cells stay the runs they were before it
+  sdamarl_no_diffusion: {label: w/o diffusion, algorithm: sdamarl, overrides: [algo.diffusion=false, algo.bc_ratio=null]}
+  sdamarl_no_supervision: {label: w/o supervision, algorithm: sdamarl, overrides: [algo.supervised=false, algo.bc_ratio=null]}
+  sdamarl_no_bc: {label: w/o BC term, algorithm: sdamarl, overrides: [algo.bc_weight=0.0, algo.bc_ratio=null]}
 robustness:              # every trained policy, re-evaluated on changed worlds (not in the paper)
   current: [0.0, 0.5, 1.0, 2.0, 3.0]   # x the training current strength
   sonar_noise: [2.0]                   # x every sonar measurement SD (range, range fraction, bearings)

@@ -26,25 +26,26 @@ studies:
          sdamarl_no_bc_critic_interaction_td]
   diffusion_steps: []
   ablation: []
-# Every SDA-MARL arm pins the two defaults it was measured against (algo.base=maddpg,
+# Every SDA-MARL arm pins the defaults it was measured against (algo.base=maddpg,
 # algo.bc_target=diffusion: the recipe's defaults until this factorial changed them to its
-# combination arm), so the arms stay what they ran as.
+# combination arm; algo.bc_ratio=null: a fixed lambda, the default until preset=bcweight), so the
+# arms stay what they ran as.
 groups:
-  sdamarl: {label: SDA-MARL (earlier default), algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion], params: {diffusion_steps: 5}}
-  sdamarl_no_bc: {label: w/o BC term, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.bc_weight=0.0]}
-  sdamarl_qfilter: {label: BC Q-filter, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.bc_filter=true]}
-  sdamarl_stored: {label: BC to stored source-1 actions, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=stored]}
-  sdamarl_stored_qfilter: {label: stored + Q-filter, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=stored, algo.bc_filter=true]}
-  sdamarl_ema_h100: {label: EMA horizon 100, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.ema_horizon=100.0]}
-  sdamarl_twin: {label: base twin (line 15), algorithm: sdamarl, overrides: [algo.bc_target=diffusion, algo.base=twin]}
-  sdamarl_matd3_base: {label: base MATD3, algorithm: sdamarl, overrides: [algo.bc_target=diffusion, algo.base=matd3]}
-  sdamarl_harvest_extra: {label: harvest beyond the budget, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, harvest.in_budget=false]}
-  sdamarl_stored_twin: {label: stored + twin base (the new default), algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin]}
-  sdamarl_hold: {label: labels accept holding, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, labels.hold=true]}
-  sdamarl_stored_twin_no_bc: {label: new default w/o BC term, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0]}
-  sdamarl_stored_twin_no_supervision: {label: new default w/o supervision, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.supervised=false]}
-  sdamarl_critic_interaction: {label: 'new default, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction]}
-  sdamarl_no_bc_critic_interaction: {label: 'new default w/o BC term, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction]}
-  sdamarl_critic_interaction_td: {label: 'new default, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction, algo.actor_batch_priorities=true]}
-  sdamarl_no_bc_critic_interaction_td: {label: 'new default w/o BC term, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.actor_batch_priorities=true]}
-  sdamarl_harvest_all: {label: 'new default, every harvest step in source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all]}
+  sdamarl: {label: SDA-MARL (earlier default), algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.bc_ratio=null], params: {diffusion_steps: 5}}
+  sdamarl_no_bc: {label: w/o BC term, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.bc_weight=0.0, algo.bc_ratio=null]}
+  sdamarl_qfilter: {label: BC Q-filter, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.bc_filter=true, algo.bc_ratio=null]}
+  sdamarl_stored: {label: BC to stored source-1 actions, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=stored, algo.bc_ratio=null]}
+  sdamarl_stored_qfilter: {label: stored + Q-filter, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=stored, algo.bc_filter=true, algo.bc_ratio=null]}
+  sdamarl_ema_h100: {label: EMA horizon 100, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, algo.ema_horizon=100.0, algo.bc_ratio=null]}
+  sdamarl_twin: {label: base twin (line 15), algorithm: sdamarl, overrides: [algo.bc_target=diffusion, algo.base=twin, algo.bc_ratio=null]}
+  sdamarl_matd3_base: {label: base MATD3, algorithm: sdamarl, overrides: [algo.bc_target=diffusion, algo.base=matd3, algo.bc_ratio=null]}
+  sdamarl_harvest_extra: {label: harvest beyond the budget, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, harvest.in_budget=false, algo.bc_ratio=null]}
+  sdamarl_stored_twin: {label: stored + twin base (the new default), algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_ratio=null]}
+  sdamarl_hold: {label: labels accept holding, algorithm: sdamarl, overrides: [algo.base=maddpg, algo.bc_target=diffusion, labels.hold=true, algo.bc_ratio=null]}
+  sdamarl_stored_twin_no_bc: {label: new default w/o BC term, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.bc_ratio=null]}
+  sdamarl_stored_twin_no_supervision: {label: new default w/o supervision, algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.supervised=false, algo.bc_ratio=null]}
+  sdamarl_critic_interaction: {label: 'new default, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction, algo.bc_ratio=null]}
+  sdamarl_no_bc_critic_interaction: {label: 'new default w/o BC term, critic on source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.bc_ratio=null]}
+  sdamarl_critic_interaction_td: {label: 'new default, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction, algo.actor_batch_priorities=true, algo.bc_ratio=null]}
+  sdamarl_no_bc_critic_interaction_td: {label: 'new default w/o BC term, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.actor_batch_priorities=true, algo.bc_ratio=null]}
+  sdamarl_harvest_all: {label: 'new default, every harvest step in source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all, algo.bc_ratio=null]}

@@ -141,13 +141,28 @@ def test_bc_ratio_moves_lambda_from_the_ratio_the_diagnostics_measure():
     [
         (["algo.bc_ratio=-1"], r"algo\.bc_ratio"),
         (["algo.bc_ratio=0.3", "algo.bc_ratio_horizon=0"], r"algo\.bc_ratio_horizon"),
-        (["algo.bc_ratio=0.3", "algo.bc_weight=0"], r"algo\.bc_weight"),
-        (["algo.bc_ratio=0.3", "diagnostics.interval=0"], r"diagnostics\.interval=0"),
+        (
+            ["algo.bc_ratio=0.3", "algo.bc_weight=-0.1"],
+            r"algo\.bc_weight, which is -0\.1; allowed: a number >= 0",
+        ),
+        (["algo.bc_ratio=0.3", "diagnostics.interval=0"], r"diagnostics\.interval=0.*algo\.bc_ratio=null"),
     ],
 )
 def test_bad_bc_ratio_settings_are_refused(extra, match):
     with pytest.raises(ValueError, match=match):
         sdamarl_recipe.configure([*TINY, *extra])
+
+
+def test_bc_ratio_leaves_a_bc_term_that_is_off_at_zero():
+    """algo.bc_weight=0 (the w/o BC term ablation) with the rule on: nothing to move, λ stays 0
+    whatever the diagnostics measure, and the diagnostics may be off."""
+    algo = _Run("algo.bc_ratio=0.33", "algo.bc_weight=0", "diagnostics.batch_size=32").algo
+    algo.diffusion_updates = algo.algo.ema_start
+    algo._switch_bc()
+    out = algo.diagnose()
+    assert out["diag/grad_ratio_bc_q"] > 0  # measured at the probe λ = 1 ...
+    assert algo.bc_weight == 0.0 and algo.actor_loss.bc_coef == 0.0  # ... and λ not moved
+    sdamarl_recipe.configure([*TINY, "algo.bc_ratio=0.33", "algo.bc_weight=0", "diagnostics.interval=0"])
 
 
 # ------------------------------------------------------------------------------------ labels.hold

@@ -175,7 +175,8 @@ def balanced_bc_weight(
 
 
 def check_bc_ratio(cfg: DictConfig) -> None:
-    """``algo.bc_ratio`` (null, or a number > 0) needs λ > 0 to start from, the diagnostics to
+    """``algo.bc_ratio`` (null, or a number > 0) moves λ from ``algo.bc_weight``, which must be
+    >= 0 (0: the BC term is off and the rule has nothing to move), with the diagnostics on to
     measure the ratio (``diagnostics.interval`` > 0) and ``algo.bc_ratio_horizon`` >= 1."""
     a = cfg.algo
     rho = a.get("bc_ratio")
@@ -186,15 +187,16 @@ def check_bc_ratio(cfg: DictConfig) -> None:
     h = a.get("bc_ratio_horizon", 10)
     if isinstance(h, bool) or not isinstance(h, int | float) or h < 1:
         raise ValueError(f"bad value for 'algo.bc_ratio_horizon': {h!r}; allowed: a number >= 1")
-    if not a.bc_weight or a.bc_weight <= 0:
+    w = a.bc_weight
+    if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
         raise ValueError(
-            f"algo.bc_ratio={rho} moves λ from algo.bc_weight, which is {a.bc_weight!r}; "
-            "allowed: a number > 0"
+            f"algo.bc_ratio={rho} moves λ from algo.bc_weight, which is {w!r}; allowed: a number >= 0"
         )
-    if not cfg.diagnostics.interval:
+    if w > 0 and not cfg.diagnostics.interval:
         raise ValueError(
             f"algo.bc_ratio={rho} measures the ratio in the diagnostics, which are off "
-            f"(diagnostics.interval={cfg.diagnostics.interval!r}); allowed: an int >= 1"
+            f"(diagnostics.interval={cfg.diagnostics.interval!r}); allowed: an int >= 1, "
+            "or algo.bc_ratio=null (a fixed λ)"
         )
 
 
