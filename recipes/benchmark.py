@@ -252,9 +252,10 @@ def status(root: Path, cfg: DictConfig) -> dict[str, list[str]]:
     return states
 
 
-def print_drift(moved: dict[str, dict[str, Any]], shown_at_most: int = 4) -> None:
-    """What :func:`sdamarl.benchmark.ledger.drift` found, a line per kind: ledger cells whose config
-    differs from the one they resolve to now, then those that lack keys added since they ran."""
+def print_drift(moved: dict[str, dict[str, Any]]) -> None:
+    """What :func:`sdamarl.benchmark.ledger.drift` found: the ledger cells whose config differs from
+    the one they resolve to now, then those that lack keys added since they ran, each with every
+    key and value, and how many cells have it."""
 
     def kinds(part: str, fmt: Callable[[str, Any], str]) -> tuple[list[str], list[str]]:
         names = [n for n, d in moved.items() if d[part]]
@@ -262,23 +263,24 @@ def print_drift(moved: dict[str, dict[str, Any]], shown_at_most: int = 4) -> Non
         for n in names:
             for key, value in moved[n][part].items():
                 count[fmt(key, value)] = count.get(fmt(key, value), 0) + 1
-        ranked = sorted(count, key=lambda k: -count[k])
-        return names, [f"{k} ({count[k]})" for k in ranked[:shown_at_most]] + (
-            [f"{len(ranked) - shown_at_most} more"] if len(ranked) > shown_at_most else []
-        )
+        return names, [f"    {k} ({count[k]} cells)" for k in sorted(count, key=lambda k: (-count[k], k))]
 
     names, what = kinds("changed", lambda k, v: f"{k}: {v[0]!r} there, {v[1]!r} now")
     if names:
         print(
             f"  {len(names)} ledger cells ran another config than they resolve to now, and still count as "
-            f"done (e.g. {names[0]}): {'; '.join(what)}. To measure the new config, run those cells "
-            "into a ledger of their own or remove them from this one"
+            f"done (e.g. {names[0]}); to measure the config of now, run them into a ledger of their own "
+            "or remove them from this one:",
+            *what,
+            sep="\n",
         )
     names, what = kinds("added", lambda k, v: f"{k}={v}")
     if names:
         print(
-            f"  {len(names)} ledger cells ran before keys that their config sets now: {'; '.join(what)}. "
-            "They measure the config of now only where each of those defaults keeps the run as it was"
+            f"  {len(names)} ledger cells ran before keys that their config sets now; they measure the "
+            "config of now only where each of these keeps the run as it was:",
+            *what,
+            sep="\n",
         )
 
 

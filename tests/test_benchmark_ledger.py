@@ -566,8 +566,9 @@ def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolve
     bench.main([*argv, "action=status"])
     out = capsys.readouterr().out
     assert "1 ledger cells ran another config than they resolve to now" in out
-    assert "algo.lr: 0.5 there, 0.001 now (1)" in out and "(e.g. maddpg/2v1/seed0)" in out
-    assert "1 ledger cells ran before keys that their config sets now: eval.video=False (1)" in out
+    assert "\n    algo.lr: 0.5 there, 0.001 now (1 cells)\n" in out and "(e.g. maddpg/2v1/seed0)" in out
+    assert "1 ledger cells ran before keys that their config sets now" in out
+    assert "\n    eval.video=False (1 cells)\n" in out
     assert in_ledger(here, cell)  # said, not removed: the ledger loses nothing
 
 
