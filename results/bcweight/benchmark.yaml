@@ -35,6 +35,8 @@ groups:
     algorithm: sdamarl
     params:
       diffusion_steps: 5
+    overrides:
+    - algo.bc_ratio=null
   dsbm:
     label: DSBM
     algorithm: dsbm
@@ -82,21 +84,25 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.diffusion=false
+    - algo.bc_ratio=null
   sdamarl_no_supervision:
     label: w/o supervision
     algorithm: sdamarl
     overrides:
     - algo.supervised=false
+    - algo.bc_ratio=null
   sdamarl_no_bc:
     label: w/o BC term
     algorithm: sdamarl
     overrides:
     - algo.bc_weight=0.0
+    - algo.bc_ratio=null
   sdamarl_bc_half:
     label: BC weight 0.05 (half)
     algorithm: sdamarl
     overrides:
     - algo.bc_weight=0.05
+    - algo.bc_ratio=null
   sdamarl_bc_ratio:
     label: BC weight for ratio 0.33
     algorithm: sdamarl
@@ -105,7 +111,8 @@ groups:
   sdamarl_rerun:
     label: SDA-MARL, rerun beside the arms
     algorithm: sdamarl
-    overrides: []
+    overrides:
+    - algo.bc_ratio=null
 robustness:
   current:
   - 0.0

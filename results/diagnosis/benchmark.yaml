@@ -50,6 +50,7 @@ groups:
     overrides:
     - algo.base=maddpg
     - algo.bc_target=diffusion
+    - algo.bc_ratio=null
   dsbm:
     label: DSBM
     algorithm: dsbm
@@ -97,11 +98,13 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.diffusion=false
+    - algo.bc_ratio=null
   sdamarl_no_supervision:
     label: w/o supervision
     algorithm: sdamarl
     overrides:
     - algo.supervised=false
+    - algo.bc_ratio=null
   sdamarl_no_bc:
     label: w/o BC term
     algorithm: sdamarl
@@ -109,6 +112,7 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - algo.bc_weight=0.0
+    - algo.bc_ratio=null
   sdamarl_qfilter:
     label: BC Q-filter
     algorithm: sdamarl
@@ -116,12 +120,14 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - algo.bc_filter=true
+    - algo.bc_ratio=null
   sdamarl_stored:
     label: BC to stored source-1 actions
     algorithm: sdamarl
     overrides:
     - algo.base=maddpg
     - algo.bc_target=stored
+    - algo.bc_ratio=null
   sdamarl_stored_qfilter:
     label: stored + Q-filter
     algorithm: sdamarl
@@ -129,6 +135,7 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=stored
     - algo.bc_filter=true
+    - algo.bc_ratio=null
   sdamarl_ema_h100:
     label: EMA horizon 100
     algorithm: sdamarl
@@ -136,18 +143,21 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - algo.ema_horizon=100.0
+    - algo.bc_ratio=null
   sdamarl_twin:
     label: base twin (line 15)
     algorithm: sdamarl
     overrides:
     - algo.bc_target=diffusion
     - algo.base=twin
+    - algo.bc_ratio=null
   sdamarl_matd3_base:
     label: base MATD3
     algorithm: sdamarl
     overrides:
     - algo.bc_target=diffusion
     - algo.base=matd3
+    - algo.bc_ratio=null
   sdamarl_harvest_extra:
     label: harvest beyond the budget
     algorithm: sdamarl
@@ -155,12 +165,14 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - harvest.in_budget=false
+    - algo.bc_ratio=null
   sdamarl_stored_twin:
     label: stored + twin base (the new default)
     algorithm: sdamarl
     overrides:
     - algo.bc_target=stored
     - algo.base=twin
+    - algo.bc_ratio=null
   sdamarl_hold:
     label: labels accept holding
     algorithm: sdamarl
@@ -168,6 +180,7 @@ groups:
     - algo.base=maddpg
     - algo.bc_target=diffusion
     - labels.hold=true
+    - algo.bc_ratio=null
   sdamarl_stored_twin_no_bc:
     label: new default w/o BC term
     algorithm: sdamarl
@@ -175,6 +188,7 @@ groups:
     - algo.bc_target=stored
     - algo.base=twin
     - algo.bc_weight=0.0
+    - algo.bc_ratio=null
   sdamarl_stored_twin_no_supervision:
     label: new default w/o supervision
     algorithm: sdamarl
@@ -182,6 +196,7 @@ groups:
     - algo.bc_target=stored
     - algo.base=twin
     - algo.supervised=false
+    - algo.bc_ratio=null
   sdamarl_critic_interaction:
     label: new default, critic on source 0
     algorithm: sdamarl
@@ -189,6 +204,7 @@ groups:
     - algo.bc_target=stored
     - algo.base=twin
     - algo.critic_batch=interaction
+    - algo.bc_ratio=null
   sdamarl_no_bc_critic_interaction:
     label: new default w/o BC term, critic on source 0
     algorithm: sdamarl
@@ -197,6 +213,7 @@ groups:
     - algo.base=twin
     - algo.bc_weight=0.0
     - algo.critic_batch=interaction
+    - algo.bc_ratio=null
   sdamarl_critic_interaction_td:
     label: new default, critic on source 0, priorities kept
     algorithm: sdamarl
@@ -205,6 +222,7 @@ groups:
     - algo.base=twin
     - algo.critic_batch=interaction
     - algo.actor_batch_priorities=true
+    - algo.bc_ratio=null
   sdamarl_no_bc_critic_interaction_td:
     label: new default w/o BC term, critic on source 0, priorities kept
     algorithm: sdamarl
@@ -214,6 +232,7 @@ groups:
     - algo.bc_weight=0.0
     - algo.critic_batch=interaction
     - algo.actor_batch_priorities=true
+    - algo.bc_ratio=null
   sdamarl_harvest_all:
     label: new default, every harvest step in source 0
     algorithm: sdamarl
@@ -221,6 +240,7 @@ groups:
     - algo.bc_target=stored
     - algo.base=twin
     - harvest.store=all
+    - algo.bc_ratio=null
 robustness:
   current:
   - 0.0

@@ -101,16 +101,19 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.diffusion=false
+    - algo.bc_ratio=null
   sdamarl_no_supervision:
     label: w/o supervision
     algorithm: sdamarl
     overrides:
     - algo.supervised=false
+    - algo.bc_ratio=null
   sdamarl_no_bc:
     label: w/o BC term
     algorithm: sdamarl
     overrides:
     - algo.bc_weight=0.0
+    - algo.bc_ratio=null
 robustness:
   current:
   - 0.0
