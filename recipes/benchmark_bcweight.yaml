@@ -39,9 +39,9 @@ studies:
 groups:
   # the arms were measured against a fixed lambda = 0.1 (algo.bc_ratio=null, the default until this
   # preset): each pins it, so they stay what they ran as
-  sdamarl: {label: SDA-MARL, algorithm: sdamarl, overrides: [algo.bc_ratio=null], params: {diffusion_steps: 5}}
+  sdamarl: {label: 'SDA-MARL, λ = 0.1 (the earlier default)', algorithm: sdamarl, overrides: [algo.bc_ratio=null], params: {diffusion_steps: 5}}
   sdamarl_bc_half: {label: 'BC weight 0.05 (half)', algorithm: sdamarl, overrides: [algo.bc_weight=0.05, algo.bc_ratio=null]}
-  sdamarl_bc_ratio: {label: 'BC weight for ratio 0.33', algorithm: sdamarl, overrides: [algo.bc_ratio=0.33]}
-  # the default itself, run again on the machine of the arms: the adopted default's cells ran in
+  sdamarl_bc_ratio: {label: 'BC weight for ratio 0.33 (the default)', algorithm: sdamarl, overrides: [algo.bc_ratio=0.33]}
+  # the lambda = 0.1 default, run again on the machine of the arms: the adopted default's cells ran in
   # other sessions and a cell repeats bit for bit only on one platform (docs/benchmark.md)
-  sdamarl_rerun: {label: 'SDA-MARL, rerun beside the arms', algorithm: sdamarl, overrides: [algo.bc_ratio=null]}
+  sdamarl_rerun: {label: 'λ = 0.1, rerun beside the arms', algorithm: sdamarl, overrides: [algo.bc_ratio=null]}

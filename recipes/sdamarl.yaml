@@ -21,12 +21,11 @@ algo:
   bc_target: stored      # BC toward: stored (the replay action on source-1 rows only: "high-quality replay
                          #   actions", the abstract; the default by the diagnosis) | diffusion (a_diff of
                          #   the EMA policy; preset=paper) | mixed (stored on source 1, a_diff elsewhere)
-  bc_ratio: null         # beyond the paper: move λ so that ‖g_BC‖/‖g_Q‖ on the DDPG actors' parameters is this
-                         #   (measured by the diagnostics every diagnostics.interval batches; λ starts at
-                         #   bc_weight, stays within [bc_weight/10, 10 bc_weight]); null: λ = bc_weight
+  bc_ratio: 0.33         # beyond the paper: move λ so that ‖g_BC‖/‖g_Q‖ on the DDPG actors' parameters is this
+                         #   (measured by the diagnostics every diagnostics.interval batches, which must be on;
+                         #   λ starts at bc_weight, stays within [bc_weight/10, 10 bc_weight]); null: λ = bc_weight
+                         #   (the paper; preset=paper). The default by preset=bcweight (docs/departures.md)
   bc_ratio_horizon: 10   # measurements of the ratio that λ's geometric moving average spans
-                         #   (preset=bcweight, ratio 0.33: 61.1 +- 1.4 % on 2v1, 3 seeds; the fixed λ's rerun on the
-                         #   same machine 62.2 +- 3.1 %, 5 seeds; docs/sdamarl_diagnosis.md, "The BC term on 4v2")
   bc_filter: false       # Q-filter (Nair et al. 2018): clone only where Q(s, a_target) > Q(s, pi(s))
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
   diffusion_steps: 5     # T

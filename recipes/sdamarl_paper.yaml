@@ -18,6 +18,7 @@ network:
 algo:
   base: maddpg             # Alg. 3 line 1: "the MADDPG model" (the default is line 15's twin critics)
   bc_target: diffusion     # clone a_diff, sampled from the EMA diffusion policy (the default: the stored actions)
+  bc_ratio: null           # λ = bc_weight throughout (the paper names no weight; the default moves λ to hold ‖g_BC‖/‖g_Q‖)
   gamma: 0.95
   tau: 0.01
   lr: 1.0e-3

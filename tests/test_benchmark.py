@@ -14,6 +14,7 @@ import torch
 from omegaconf import OmegaConf
 
 from sdamarl.benchmark.cells import cell_command, cell_state, plan_cells, run_cell
+from sdamarl.benchmark.ledger import ledger_run_config
 from sdamarl.benchmark.records import budget, cell_folder, load_benchmark
 from sdamarl.benchmark.robustness import conditions
 from tests.recipe_runs import ROOT, load_recipe
@@ -274,34 +275,46 @@ def test_every_cell_of_every_preset_configures_in_its_recipe(preset, tmp_path):
 
 
 def test_bcweight_preset_adds_one_switch_to_the_confirm_presets_runs(tmp_path):
-    """preset=bcweight adopts the default's and w/o BC term's cells from preset=confirm: its cells
-    of those groups must be the same runs (same command) on both scenarios, and each new arm one
-    switch off the default (lambda = 0.05; algo.bc_ratio = 0.33)."""
+    """preset=bcweight: its arms are one switch off the lambda = 0.1 default they were measured
+    against (``sdamarl``: the default with algo.bc_ratio=null, whose cells it adopted from
+    preset=confirm before the ratio rule became the default); w/o BC term is confirm's run; and its
+    ratio-rule arm resolves to the same run config as confirm's (the default's) cells."""
 
-    def commands(preset: str) -> dict[str, list[str]]:
-        cfg = bench.configure([f"preset={preset}"])
-        return {c.name: cell_command(c, tmp_path / c.name, cfg, resume=False)[2:] for c in plan_cells(cfg)}
+    cfgs = {p: bench.configure([f"preset={p}"]) for p in ("bcweight", "confirm")}
+    cells = {p: {c.name: c for c in plan_cells(cfg)} for p, cfg in cfgs.items()}
 
-    bcw, confirm = commands("bcweight"), commands("confirm")
-    arms = {name.split("/")[0] for name in bcw}
-    assert arms == {"sdamarl", "sdamarl_no_bc", "sdamarl_bc_half", "sdamarl_bc_ratio", "sdamarl_rerun"}
-    assert {name.split("/")[1] for name in bcw} == {"2v1", "4v2"}
-    adopted = [name for name in bcw if name.split("/")[0] in ("sdamarl", "sdamarl_no_bc")]
-    assert len(adopted) == 20
-    for name in adopted:
-        assert bcw[name] == confirm[name], name
+    def command(preset: str, name: str) -> list[str]:
+        c = cells[preset][name]
+        return [
+            a
+            for a in cell_command(c, tmp_path / c.name, cfgs[preset], resume=False)[2:]
+            if "out_dir=" not in a
+        ]
+
+    def resolved(preset: str, name: str) -> dict:
+        return ledger_run_config(bench.run_config(cells[preset][name], cfgs[preset]))
+
+    bcw = cells["bcweight"]
+    assert {n.split("/")[0] for n in bcw} == {
+        "sdamarl", "sdamarl_no_bc", "sdamarl_bc_half", "sdamarl_bc_ratio", "sdamarl_rerun"
+    }  # fmt: skip
+    assert {n.split("/")[1] for n in bcw} == {"2v1", "4v2"}
     for scenario in ("2v1", "4v2"):
-        default = bcw[f"sdamarl/{scenario}/seed0"]
+        for seed in range(5):
+            cell = f"{scenario}/seed{seed}"
+            assert command("bcweight", f"sdamarl_no_bc/{cell}") == command("confirm", f"sdamarl_no_bc/{cell}")
+            fixed, default = command("bcweight", f"sdamarl/{cell}"), command("confirm", f"sdamarl/{cell}")
+            assert [a for a in fixed if a not in default] == ["algo.bc_ratio=null"]
+            assert [a for a in default if a not in fixed] == []
+            assert resolved("bcweight", f"sdamarl_bc_ratio/{cell}") == resolved("confirm", f"sdamarl/{cell}")
+        fixed = command("bcweight", f"sdamarl/{scenario}/seed0")
         for arm, switch in (
             ("sdamarl_bc_half", "algo.bc_weight=0.05"),
             ("sdamarl_bc_ratio", "algo.bc_ratio=0.33"),
         ):
-            command = bcw[f"{arm}/{scenario}/seed0"]
-            assert [a for a in command if a not in default and not a.startswith("out_dir=")] == [switch]
-        rerun = bcw[f"sdamarl_rerun/{scenario}/seed0"]  # the default, run again
-        assert [a for a in rerun if not a.startswith("out_dir=")] == [
-            a for a in default if not a.startswith("out_dir=")
-        ]
+            extra = [a for a in command("bcweight", f"{arm}/{scenario}/seed0") if a not in fixed]
+            assert extra == [switch], arm
+        assert command("bcweight", f"sdamarl_rerun/{scenario}/seed0") == fixed  # lambda = 0.1, run again
 
 
 @pytest.mark.slow  # ~1 min: a real interruption and the rerun that resumes it

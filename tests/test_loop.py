@@ -153,9 +153,10 @@ def test_paper_preset_loads():
     assert cfg.algo.diffusion_interval == 1 and cfg.algo.grad_steps is None
     assert cfg.algo.base == "maddpg" and cfg.algo.harvest == "diffusion" and cfg.replay.alpha > 0
     # the paper's reading of the normal agents and the BC target (the defaults follow the diagnosis)
-    assert cfg.algo.bc_target == "diffusion"
+    assert cfg.algo.bc_target == "diffusion" and cfg.algo.bc_ratio is None  # eq30's fixed λ
     default = sdamarl_recipe.configure(["seed=0"])
     assert default.algo.base == "twin" and default.algo.bc_target == "stored"
+    assert default.algo.bc_ratio == 0.33 and default.diagnostics.interval > 0  # the rule measures there
 
 
 def test_collector_state_dict_resumes_mid_episode():

@@ -191,8 +191,11 @@ def test_harvest_out_of_the_budget_counts_behaviour_frames_only(tmp_path):
 
 
 def test_diagnostics_are_logged_and_leave_the_run_bit_identical(tmp_path):
-    m_on, on = _run(tmp_path, "on", "diagnostics.interval=1", "diagnostics.batch_size=32")
-    m_off, off = _run(tmp_path, "off", "diagnostics.interval=0")
+    # with a fixed λ (algo.bc_ratio=null): the ratio rule is the one thing the diagnostics move
+    m_on, on = _run(
+        tmp_path, "on", "diagnostics.interval=1", "diagnostics.batch_size=32", "algo.bc_ratio=null"
+    )
+    m_off, off = _run(tmp_path, "off", "diagnostics.interval=0", "algo.bc_ratio=null")
     assert json.dumps(m_on) == json.dumps(m_off)  # NaN entries compare equal as text
     a, b = loss_params(on), loss_params(off)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
