@@ -13,11 +13,12 @@
 # Two arms test a remedy, each one switch off the default, on 2v1 too (the BC term must keep what
 # it pays there): lambda = 0.05 everywhere, and algo.bc_ratio = 0.33, which moves lambda so that
 # the ratio is 2v1's end value on any scenario (measured every diagnostics.interval batches).
-# Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, the default
-# 59.1): the size costs there. On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % (5 seeds) and bc_ratio
-# 61.1 +- 1.4 % (3 seeds): below the default's ledger cells (64.9 +- 1.3 %), not told apart from
-# the default rerun on the arms' machine (sdamarl_rerun, 62.2 +- 3.1 %, 5 seeds). The default keeps
-# lambda = 0.1 until more same-machine seeds decide.
+# Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, lambda = 0.1
+# 59.1): the size costs there; bc_ratio 65.4 +- 3.1 % (5 seeds, P(better than lambda = 0.1) 0.92
+# [0.68, 1.00]). On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % and bc_ratio 61.1 +- 2.3 % (5 seeds):
+# below lambda = 0.1's ledger cells (64.9 +- 1.3 %), not told apart from lambda = 0.1 rerun on the
+# arms' machine (sdamarl_rerun, 62.2 +- 3.1 %; P 0.40 [0.00, 0.76] for bc_ratio). So bc_ratio =
+# 0.33 became the recipe's default (docs/departures.md); the lambda arms pin algo.bc_ratio=null.
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
 #       'adopt.groups=[sdamarl,sdamarl_no_bc]' \
 #       'adopt.new_keys=[eval.video,eval.video_fps,algo.lr_scale,algo.actor_batch_priorities,harvest.store,algo.critic_batch,algo.bc_ratio,algo.bc_ratio_horizon]'

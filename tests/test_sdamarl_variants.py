@@ -129,8 +129,8 @@ def test_bc_ratio_moves_lambda_from_the_ratio_the_diagnostics_measure():
     again = _Run(*ratio).algo
     again.load_state_dict(state)
     assert again.bc_weight == algo.bc_weight and again.actor_loss.bc_coef == loss.bc_coef
-    # without algo.bc_ratio λ is algo.bc_weight whatever the diagnostics measure
-    fixed = _Run("algo.bc_weight=0.5").algo
+    # with algo.bc_ratio=null (preset=paper) λ is algo.bc_weight whatever the diagnostics measure
+    fixed = _Run("algo.bc_weight=0.5", "algo.bc_ratio=null").algo
     fixed.diffusion_updates = fixed.algo.ema_start
     fixed.diagnose()
     assert fixed.bc_weight == 0.5

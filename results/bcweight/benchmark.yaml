@@ -8,6 +8,7 @@ seeds:
 - 2
 - 3
 - 4
+- 5
 seeds_per_scenario: {}
 total_frames: 480000
 budgets:
@@ -31,7 +32,7 @@ studies:
   ablation: []
 groups:
   sdamarl:
-    label: SDA-MARL
+    label: SDA-MARL, λ = 0.1 (the earlier default)
     algorithm: sdamarl
     params:
       diffusion_steps: 5
@@ -104,12 +105,12 @@ groups:
     - algo.bc_weight=0.05
     - algo.bc_ratio=null
   sdamarl_bc_ratio:
-    label: BC weight for ratio 0.33
+    label: BC weight for ratio 0.33 (the default)
     algorithm: sdamarl
     overrides:
     - algo.bc_ratio=0.33
   sdamarl_rerun:
-    label: SDA-MARL, rerun beside the arms
+    label: λ = 0.1, rerun beside the arms
     algorithm: sdamarl
     overrides:
     - algo.bc_ratio=null
