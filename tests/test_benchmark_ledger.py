@@ -316,6 +316,11 @@ def test_a_run_of_a_few_cells_never_shrinks_the_ledgers_selection(tmp_path):
     both = OmegaConf.load(other / "benchmark.yaml")
     assert list(both.studies.main) == ["maddpg", "matd3"] and list(both.seeds) == [7, 1]
     assert list(both.studies.ablation) == []
+    # a group both name keeps cfg's definition whole: its override list is not a union of the two
+    pinned = OmegaConf.merge(full, {"groups": {"maddpg": {"overrides": ["algo.lr=0.001"]}}})
+    assert list(ledger_config(full, pinned).groups.maddpg.get("overrides", [])) == []
+    assert list(ledger_config(pinned, full).groups.maddpg.overrides) == ["algo.lr=0.001"]
+    assert list(ledger_config(pinned, full).groups) == list(full.groups)  # the saved order, then new ones
     # per-scenario budgets: a run that names fewer scenarios (or an older preset file) keeps the rest
     saved = OmegaConf.merge(full, {"budgets": {"2v1": 1000, "4v2": 2000}})
     kept = ledger_config(OmegaConf.merge(full, {"budgets": {"4v2": 2000}}), saved)

@@ -114,6 +114,8 @@ def ledger_config(cfg: DictConfig, saved: DictConfig | None = None) -> DictConfi
         for key in SELECTION_KEYS:
             if key in old or key in out:
                 out[key] = _union(old.get(key), out.get(key))
+        # a group's definition is one piece: cfg's where both name it (never a union of override lists)
+        out["groups"] = {**(old.get("groups") or {}), **(plain.get("groups") or {})}
     return OmegaConf.create(out)
 
 
