@@ -218,8 +218,11 @@ def benchmark_folder(cfg: DictConfig) -> Path:
     if ledger is not None and (ledger / "benchmark.yaml").exists():
         saved = OmegaConf.load(ledger / "benchmark.yaml")
         _check_same_cells(saved, cfg, f"the ledger {shown(ledger)} holds cells", instead)
-        if any(g in saved.groups and saved.groups[g] != cfg.groups[g] for g in cfg.groups):
-            write_ledger_config(ledger, cfg)  # the same runs, defined anew (same_runs): the ledger says so
+        renewed = [g for g in cfg.groups if g in saved.groups and saved.groups[g] != cfg.groups[g]]
+        if renewed:  # the same runs, defined anew (same_runs): the ledger records them, and only them
+            for g in renewed:
+                OmegaConf.update(saved, f"groups.{g}", cfg.groups[g], merge=False)
+            write_ledger_config(ledger, saved)
     elif ledger is not None and cfg.ledger == OmegaConf.load(HERE / "benchmark.yaml").ledger:
         committed = configure([f"preset={cfg.preset}"])
         _check_same_cells(

@@ -388,8 +388,10 @@ def test_a_group_defined_anew_as_the_same_runs_keeps_its_ledger(tmp_path):
     assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, changed)) == ["groups.maddpg"]
     assert bench.same_runs(saved, _one_cell_cfg(tmp_path, pinned), "maddpg")
     assert not bench.same_runs(saved, _one_cell_cfg(tmp_path, changed), "maddpg")
-    bench.benchmark_folder(_one_cell_cfg(tmp_path, relabelled))
-    assert OmegaConf.load(ledger / "benchmark.yaml").groups.maddpg.label == "MADDPG (relabelled)"
+    bench.benchmark_folder(_one_cell_cfg(tmp_path, relabelled, "seeds=[9]"))
+    renewed = OmegaConf.load(ledger / "benchmark.yaml")
+    assert renewed.groups.maddpg.label == "MADDPG (relabelled)"
+    assert list(renewed.seeds) == list(saved.seeds)  # a status or report run selects nothing into it
     with pytest.raises(ValueError, match=r"the ledger .* changes \['groups\.maddpg'\].*would mix configs"):
         bench.benchmark_folder(_one_cell_cfg(tmp_path, changed, f"out_dir={tmp_path / 'other'}"))
     assert OmegaConf.load(ledger / "benchmark.yaml").groups.maddpg.label == "MADDPG (relabelled)"  # kept

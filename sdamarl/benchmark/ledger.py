@@ -112,10 +112,10 @@ def ledger_config(cfg: DictConfig, saved: DictConfig | None = None) -> DictConfi
     if saved is not None:
         old = OmegaConf.to_container(saved, resolve=True)
         for key in SELECTION_KEYS:
-            if key in old or key in out:
+            if key == "groups":  # a group's definition is one piece: cfg's where both name it
+                out[key] = {**(old.get(key) or {}), **(out.get(key) or {})}
+            elif key in old or key in out:
                 out[key] = _union(old.get(key), out.get(key))
-        # a group's definition is one piece: cfg's where both name it (never a union of override lists)
-        out["groups"] = {**(old.get("groups") or {}), **(plain.get("groups") or {})}
     return OmegaConf.create(out)
 
 
