@@ -12,7 +12,7 @@
 # the confirm preset's 4v2 budget and evaluations, untuned otherwise.
 # Two arms test a remedy, each one switch off the default, on 2v1 too (the BC term must keep what
 # it pays there): lambda = 0.05 everywhere, and algo.bc_ratio = 0.33, which moves lambda so that
-# the ratio is 2v1's end value on any scenario (measured every diagnostics.interval batches).
+# the ratio is 2v1's end value on any scenario (measured every algo.bc_ratio_interval batches).
 # Measured: on 4v2 lambda = 0.05 scores 64.7 +- 0.9 % (3 seeds; w/o BC term 64.8, lambda = 0.1
 # 59.1): the size costs there; bc_ratio 65.4 +- 3.1 % (5 seeds, P(better than lambda = 0.1) 0.92
 # [0.68, 1.00]). On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % and bc_ratio 61.1 +- 2.3 % (5 seeds):

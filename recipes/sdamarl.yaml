@@ -22,10 +22,11 @@ algo:
                          #   actions", the abstract; the default by the diagnosis) | diffusion (a_diff of
                          #   the EMA policy; preset=paper) | mixed (stored on source 1, a_diff elsewhere)
   bc_ratio: 0.33         # beyond the paper: move λ so that ‖g_BC‖/‖g_Q‖ on the DDPG actors' parameters is this
-                         #   (measured by the diagnostics every diagnostics.interval batches, which must be on;
-                         #   λ starts at bc_weight, stays within [bc_weight/10, 10 bc_weight]); null: λ = bc_weight
+                         #   (λ starts at bc_weight, stays within [bc_weight/10, 10 bc_weight]); null: λ = bc_weight
                          #   (the paper; preset=paper). The default by preset=bcweight (docs/departures.md)
   bc_ratio_horizon: 10   # measurements of the ratio that λ's geometric moving average spans
+  bc_ratio_interval: 4   # measure the ratio every k-th behaviour batch (with the diagnostics on or off; RNG preserved)
+  bc_ratio_batch: 256    # rows of that measurement, drawn from the replay as the normal agents' batches are
   bc_filter: false       # Q-filter (Nair et al. 2018): clone only where Q(s, a_target) > Q(s, pi(s))
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
   diffusion_steps: 5     # T

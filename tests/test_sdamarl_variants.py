@@ -108,32 +108,51 @@ def test_balanced_bc_weight_by_hand():
         assert balanced_bc_weight(0.1, 0.1, ratio, 0.3, 1.0) == 0.1
 
 
-def test_bc_ratio_moves_lambda_from_the_ratio_the_diagnostics_measure():
+def test_bc_ratio_moves_lambda_from_the_ratio_it_measures():
     ratio = ("algo.bc_ratio=0.2", "algo.bc_weight=0.5", "algo.bc_ratio_horizon=2")
-    run = _Run(*ratio, "diagnostics.batch_size=32")
+    run = _Run(*ratio, "diagnostics.batch_size=32", "algo.bc_ratio_batch=32")
     algo, loss = run.algo, run.algo.actor_loss
     algo.diffusion_updates = algo.algo.ema_start
     algo._switch_bc()
-    first = algo.diagnose()
+    first = algo.diagnose()  # the diagnostics measure; they do not move λ
     r0 = first["diag/grad_ratio_bc_q"]
-    assert first["diag/bc_weight"] == 0.5  # λ before the move
+    assert first["diag/bc_weight"] == 0.5 and algo.bc_weight == 0.5
+    # the rule's own measurement: the same rows (RNG put back), so the same ratio
+    assert algo.balance_bc() == pytest.approx(r0)
     moved = balanced_bc_weight(0.5, 0.5, r0, 0.2, 2.0, bounds=(0.05, 5.0))
     assert moved != pytest.approx(0.5) and algo.bc_weight == pytest.approx(moved)
     assert loss.bc_coef == pytest.approx(moved)  # the actor loss trains with the moved λ
-    # the same batch (RNG put back) probed at the new λ: the ratio is linear in λ
+    # the same batch probed at the new λ: the ratio is linear in λ
     second = algo.diagnose()
     assert second["diag/bc_weight"] == pytest.approx(moved)
     assert second["diag/grad_ratio_bc_q"] == pytest.approx(r0 * moved / 0.5, rel=1e-4)
+    # a ratio given (the diagnostics' of this batch) is used as it is: λ* = 0.2 λ / 0.1 = 2 λ
+    assert algo.balance_bc(0.1) == 0.1
+    assert algo.bc_weight == pytest.approx(math.sqrt(moved * 2 * moved))
     # a fresh algorithm resumes at the moved λ
     state = algo.state_dict()
     again = _Run(*ratio).algo
     again.load_state_dict(state)
     assert again.bc_weight == algo.bc_weight and again.actor_loss.bc_coef == loss.bc_coef
-    # with algo.bc_ratio=null (preset=paper) λ is algo.bc_weight whatever the diagnostics measure
-    fixed = _Run("algo.bc_weight=0.5", "algo.bc_ratio=null").algo
+
+
+def test_bc_ratio_steps_on_its_own_schedule_and_reuses_the_diagnostics_rows():
+    run = _Run(
+        "algo.bc_ratio=0.2", "algo.bc_ratio_interval=3", "diagnostics.interval=2", "algo.min_buffer=97"
+    )
+    algo, calls = run.algo, []
+    assert algo.after_batch({"batches": 6}) == {"sigma": pytest.approx(algo.exploration.sigma.item())}
+    run.rb.extend(_transitions(1, 3), source=0)  # 97 rows: updates run, so do the measurements
+    algo.balance_bc = lambda ratio=None: calls.append((batches, ratio))
+    for batches in range(1, 7):
+        out = algo.after_batch({"batches": batches})
+        assert ("diag/grad_ratio_bc_q" in out) == (batches % 2 == 0)
+    # batches 3 (own measurement) and 6 (the diagnostics' ratio: same rows, 256 each)
+    assert [b for b, _ in calls] == [3, 6] and calls[0][1] is None and calls[1][1] is not None
+    fixed = _Run("algo.bc_ratio=null", "diagnostics.interval=1", "algo.min_buffer=1").algo  # λ fixed
     fixed.diffusion_updates = fixed.algo.ema_start
-    fixed.diagnose()
-    assert fixed.bc_weight == 0.5
+    fixed.after_batch({"batches": 4})
+    assert fixed.bc_weight == fixed.algo.bc_weight
 
 
 @pytest.mark.parametrize(
@@ -145,7 +164,11 @@ def test_bc_ratio_moves_lambda_from_the_ratio_the_diagnostics_measure():
             ["algo.bc_ratio=0.3", "algo.bc_weight=-0.1"],
             r"algo\.bc_weight, which is -0\.1; allowed: a number >= 0",
         ),
-        (["algo.bc_ratio=0.3", "diagnostics.interval=0"], r"diagnostics\.interval=0.*algo\.bc_ratio=null"),
+        (
+            ["algo.bc_ratio=0.3", "algo.bc_ratio_interval=0"],
+            r"'algo\.bc_ratio_interval': 0; allowed: an int >= 1",
+        ),
+        (["algo.bc_ratio=0.3", "algo.bc_ratio_batch=0"], r"'algo\.bc_ratio_batch': 0; allowed: an int >= 1"),
     ],
 )
 def test_bad_bc_ratio_settings_are_refused(extra, match):
@@ -162,7 +185,6 @@ def test_bc_ratio_leaves_a_bc_term_that_is_off_at_zero():
     out = algo.diagnose()
     assert out["diag/grad_ratio_bc_q"] > 0  # measured at the probe λ = 1 ...
     assert algo.bc_weight == 0.0 and algo.actor_loss.bc_coef == 0.0  # ... and λ not moved
-    sdamarl_recipe.configure([*TINY, "algo.bc_ratio=0.33", "algo.bc_weight=0", "diagnostics.interval=0"])
 
 
 # ------------------------------------------------------------------------------------ labels.hold
@@ -191,14 +213,15 @@ def test_harvest_out_of_the_budget_counts_behaviour_frames_only(tmp_path):
 
 
 def test_diagnostics_are_logged_and_leave_the_run_bit_identical(tmp_path):
-    # with a fixed λ (algo.bc_ratio=null): the ratio rule is the one thing the diagnostics move
-    m_on, on = _run(
-        tmp_path, "on", "diagnostics.interval=1", "diagnostics.batch_size=32", "algo.bc_ratio=null"
-    )
-    m_off, off = _run(tmp_path, "off", "diagnostics.interval=0", "algo.bc_ratio=null")
+    # the ratio rule on (the default), measuring on its own schedule: the diagnostics move nothing
+    rule = ("algo.bc_ratio=0.33", "algo.bc_ratio_interval=2", "algo.bc_ratio_batch=32")
+    m_on, on = _run(tmp_path, "on", "diagnostics.interval=1", "diagnostics.batch_size=32", *rule)
+    m_off, off = _run(tmp_path, "off", "diagnostics.interval=0", *rule)
     assert json.dumps(m_on) == json.dumps(m_off)  # NaN entries compare equal as text
     a, b = loss_params(on), loss_params(off)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    moved = load_checkpoint(on)["algorithm"]["bc_weight"]
+    assert moved != 0.1 and moved == load_checkpoint(off)["algorithm"]["bc_weight"]  # λ moved alike
     logged = {p.stem for p in (on / "logs").rglob("*.csv") if p.parent.name == "diag"}
     assert {
         "source1_share",

@@ -23,6 +23,7 @@ from typing import Any, ClassVar
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
+from torch import Tensor
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import DDPGLoss, LossModule, TD3Loss, ValueEstimators
 
@@ -176,8 +177,9 @@ def balanced_bc_weight(
 
 def check_bc_ratio(cfg: DictConfig) -> None:
     """``algo.bc_ratio`` (null, or a number > 0) moves λ from ``algo.bc_weight``, which must be
-    >= 0 (0: the BC term is off and the rule has nothing to move), with the diagnostics on to
-    measure the ratio (``diagnostics.interval`` > 0) and ``algo.bc_ratio_horizon`` >= 1."""
+    >= 0 (0: the BC term is off and the rule has nothing to move); it measures the ratio every
+    ``algo.bc_ratio_interval`` (an int >= 1) behaviour batches on ``algo.bc_ratio_batch`` (an int
+    >= 1) rows, whether the diagnostics are on or not, and ``algo.bc_ratio_horizon`` is >= 1."""
     a = cfg.algo
     rho = a.get("bc_ratio")
     if rho is None:
@@ -187,16 +189,14 @@ def check_bc_ratio(cfg: DictConfig) -> None:
     h = a.get("bc_ratio_horizon", 10)
     if isinstance(h, bool) or not isinstance(h, int | float) or h < 1:
         raise ValueError(f"bad value for 'algo.bc_ratio_horizon': {h!r}; allowed: a number >= 1")
+    for key in ("bc_ratio_interval", "bc_ratio_batch"):
+        v = a.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"bad value for 'algo.{key}': {v!r}; allowed: an int >= 1")
     w = a.bc_weight
     if isinstance(w, bool) or not isinstance(w, int | float) or w < 0:
         raise ValueError(
             f"algo.bc_ratio={rho} moves λ from algo.bc_weight, which is {w!r}; allowed: a number >= 0"
-        )
-    if w > 0 and not cfg.diagnostics.interval:
-        raise ValueError(
-            f"algo.bc_ratio={rho} measures the ratio in the diagnostics, which are off "
-            f"(diagnostics.interval={cfg.diagnostics.interval!r}); allowed: an int >= 1, "
-            "or algo.bc_ratio=null (a fixed λ)"
         )
 
 
@@ -554,19 +554,50 @@ class SDAMARL(OffPolicyAlgorithm):
         if hasattr(self.actor_loss, "bc_coef"):
             self.actor_loss.bc_coef = self.bc_weight if self.bc_on else 0.0
 
-    def _balance_bc(self, probe_weight: float, ratio: float) -> None:
-        """``algo.bc_ratio``: move λ towards the weight at which ‖g_BC‖/‖g_Q‖ is the target, from
-        the ratio ``diagnose`` just measured at ``probe_weight`` (:func:`balanced_bc_weight`)."""
+    def balance_bc(self, ratio: float | None = None) -> float | None:
+        """``algo.bc_ratio``: move λ towards the weight at which ‖g_BC‖/‖g_Q‖ is the target
+        (:func:`balanced_bc_weight`), from ``ratio`` measured at the probe weight (λ, or 1 while λ
+        is 0) or, when None, from a measurement of its own on ``algo.bc_ratio_batch`` rows drawn
+        as the diagnostics draw theirs (every RNG put back). Returns the ratio used (None: no BC
+        term to measure, λ kept)."""
         a = self.algo
+        if ratio is None:
+            with rng_preserved(self._rb.generator):
+                probed = self._bc_probe(self._rb.sample(int(a.bc_ratio_batch)))
+            if probed is None:
+                return None
+            ratio = float(probed[0]["grad_ratio_bc_q"])
         self.bc_weight = balanced_bc_weight(
             self.bc_weight,
-            probe_weight,
+            self.bc_weight or 1.0,
             ratio,
             float(a.bc_ratio),
             float(a.bc_ratio_horizon),
             bounds=(float(a.bc_weight) / BC_RATIO_RANGE, float(a.bc_weight) * BC_RATIO_RANGE),
         )
         self._switch_bc()
+        return ratio
+
+    def _bc_probe(self, batch: TensorDictBase) -> tuple[dict[str, Tensor], TensorDictBase] | None:
+        """The BC and −Q gradient statistics of the DDPG actors on ``batch``
+        (:func:`~sdamarl.diagnostics.bc_q_gradient_stats`) and the actor loss's terms, with the
+        loss's own target and filter at the probe weight: λ, or 1 while λ is 0 (a probe of the
+        direction while the term itself is off). None when the actor loss has no BC term, or no
+        target yet (``algo.bc_target=diffusion`` without an EMA policy)."""
+        loss, a = self.actor_loss, self.algo
+        has_target = a.bc_target == "stored" or self.ema_policy is not None
+        if not (isinstance(loss, BCRegularisedActorLoss) and has_target):
+            return None
+        coef, diag = loss.bc_coef, loss.diagnostics
+        loss.bc_coef, loss.diagnostics = self.bc_weight or 1.0, True
+        try:
+            terms = loss(batch)
+            grads = bc_q_gradient_stats(
+                terms["loss_q"], terms["loss_bc_reg"], params(loss, "actor_network"), retain_graph=False
+            )
+        finally:
+            loss.bc_coef, loss.diagnostics = coef, diag
+        return grads, terms
 
     # -------------------------------------------------------------- hooks
     def _has_harvest(self) -> bool:
@@ -617,13 +648,22 @@ class SDAMARL(OffPolicyAlgorithm):
         return store_transitions(batch, rb, labeller)
 
     def after_batch(self, counters: Mapping[str, int]) -> dict[str, float]:
-        """Exploration annealing; every ``diagnostics.interval``-th batch once updates run, the
-        diagnostics of :meth:`diagnose`."""
+        """Exploration annealing; once updates run, the diagnostics of :meth:`diagnose` every
+        ``diagnostics.interval``-th batch, and ``algo.bc_ratio``'s step (:meth:`balance_bc`) every
+        ``algo.bc_ratio_interval``-th, after them: where both fall on one batch and draw as many
+        rows, the rule takes the ratio the diagnostics just measured (the same rows, the same λ),
+        so the run is the same with the diagnostics on or off."""
         out = super().after_batch(counters)
-        k = int(self.cfg.diagnostics.interval)
-        rb = self._rb
-        if k and counters["batches"] % k == 0 and rb is not None and len(rb) >= self.algo.min_buffer:
+        rb, a = self._rb, self.algo
+        if rb is None or len(rb) < a.min_buffer:
+            return out
+        batches, k = counters["batches"], int(self.cfg.diagnostics.interval)
+        diagnosed = bool(k) and batches % k == 0
+        if diagnosed:
             out.update(self.diagnose())
+        if a.get("bc_ratio") is not None and batches % int(a.bc_ratio_interval) == 0:
+            same_rows = diagnosed and int(self.cfg.diagnostics.batch_size) == int(a.bc_ratio_batch)
+            self.balance_bc(out.get("diag/grad_ratio_bc_q") if same_rows else None)
         return out
 
     def diagnose(self) -> dict[str, float]:
@@ -633,47 +673,28 @@ class SDAMARL(OffPolicyAlgorithm):
 
         - ``diag/source1_share``: share of the normal agents' batch from source 1 (harvested);
         - ``diag/grad_cos_bc_q``, ``diag/grad_ratio_bc_q``: cosine and norm ratio ‖g_BC‖ / ‖g_Q‖ of
-          the BC and −Q gradients on the DDPG actors' parameters
-          (:func:`~sdamarl.diagnostics.bc_q_gradient_stats`), with the loss's own target and filter
-          and the current λ (1 when that is 0: a probe of the direction while the term
-          itself is off); ``diag/bc_on`` says whether it is on, ``diag/bc_weight`` is λ;
+          the BC and −Q gradients on the DDPG actors' parameters (:meth:`_bc_probe`: the loss's
+          own target and filter at the current λ, or 1 while that is 0); ``diag/bc_on`` says
+          whether the term is on, ``diag/bc_weight`` is λ (before ``algo.bc_ratio`` moves it);
         - ``diag/q_prefers_target``: share of (sample, agent) rows with Q(s, a_target) > Q(s, π(s));
           ``diag/bc_share`` (rows that get BC gradient), ``diag/target_mse``,
           ``diag/action_norm``, ``diag/target_action_norm``;
         - ``diag/ema_online_distance`` against ``diag/online_resample_distance``: the EMA policy's
           actions against the online one's under the same noise, and two draws of the online one;
           ``diag/ema_snapshot_weight``: the weight the EMA still gives the copy taken at ``ema_start``.
-
-        With ``algo.bc_ratio`` set, the measured ratio then moves λ (:meth:`_balance_bc`): the one
-        case where the diagnostics change the run (the logged ratio is the one before the move).
         """
         rb, a = self._rb, self.algo
         out: dict[str, float] = {"diag/bc_on": float(self.bc_on)}
         with rng_preserved(rb.generator):
             batch = rb.sample(int(self.cfg.diagnostics.batch_size))
             out["diag/source1_share"] = source_share(batch).item()
-            loss = self.actor_loss
-            has_target = a.bc_target == "stored" or self.ema_policy is not None
-            if isinstance(loss, BCRegularisedActorLoss) and has_target:
-                coef, diag = loss.bc_coef, loss.diagnostics
-                probe = self.bc_weight or 1.0
-                loss.bc_coef, loss.diagnostics = probe, True
-                try:
-                    terms = loss(batch)
-                    grads = bc_q_gradient_stats(
-                        terms["loss_q"],
-                        terms["loss_bc_reg"],
-                        params(loss, "actor_network"),
-                        retain_graph=False,
-                    )
-                finally:
-                    loss.bc_coef, loss.diagnostics = coef, diag
+            probed = self._bc_probe(batch)
+            if probed is not None:
+                grads, terms = probed
                 for key in (*grads, *DIAGNOSTIC_KEYS):
                     value = grads[key] if key in grads else terms[key]
                     out[f"diag/{key}"] = float(value)
                 out["diag/bc_weight"] = self.bc_weight
-                if a.get("bc_ratio") is not None:
-                    self._balance_bc(probe, out["diag/grad_ratio_bc_q"])
             if self.ema_policy is not None:
                 obs = batch.get(OBS_KEY)
                 dist = ema_online_distance(
