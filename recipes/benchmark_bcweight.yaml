@@ -17,7 +17,7 @@
 # 59.1): the size costs there; bc_ratio 65.4 +- 3.1 % (5 seeds, P(better than lambda = 0.1) 0.92
 # [0.68, 1.00]). On 2v1 lambda = 0.05 scores 60.1 +- 2.4 % and bc_ratio 61.1 +- 2.3 % (5 seeds):
 # below lambda = 0.1's ledger cells (64.9 +- 1.3 %), not told apart from lambda = 0.1 rerun on the
-# arms' machine (sdamarl_rerun, 62.2 +- 3.1 %; P 0.40 [0.00, 0.76] for bc_ratio). So bc_ratio =
+# arms' machine (sdamarl_rerun, 62.2 +- 3.1 %; P 0.40 [0.04, 0.76] for bc_ratio). So bc_ratio =
 # 0.33 became the recipe's default (docs/departures.md); the lambda arms pin algo.bc_ratio=null.
 #   python recipes/benchmark.py preset=bcweight action=adopt adopt.source=results/confirm \
 #       'adopt.groups=[sdamarl,sdamarl_no_bc]' \

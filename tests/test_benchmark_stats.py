@@ -91,6 +91,26 @@ def test_probability_of_improvement_interval():
     assert math.isnan(probability_of_improvement([1.0], [0.0, 0.5], reps=REPS)[1])  # one run: no CI
 
 
+@pytest.mark.parametrize(
+    ("x", "y", "higher_is_better"),
+    [
+        ([0.55, 0.48, 0.60], [0.62, 0.59, 0.59, 0.64, 0.58], True),  # 3 against 5 seeds
+        ([0.61, 0.64, 0.59, 0.66, 0.60], [0.62, 0.57, 0.66, 0.65, 0.60], True),
+        ([1e5, 2e5, math.inf], [1.5e5, math.inf, math.inf, 3e5], False),  # censored frames
+        ([[0.4, 0.6], [0.5, 0.7], [0.3, 0.9]], [[0.5, 0.5], [0.6, 0.6]], True),  # two tasks
+    ],
+)
+def test_probability_of_improvement_mirrors_when_the_arguments_swap(x, y, higher_is_better):
+    """P(Y better than X) is 1 - P(X better than Y), interval included: both orders resample one
+    canonical order, so the tables that compare an arm with the default and the default with an
+    arm print one comparison, not two bootstrap draws of it."""
+    p, lo, hi = probability_of_improvement(x, y, higher_is_better, reps=REPS, seed=5)
+    q, qlo, qhi = probability_of_improvement(y, x, higher_is_better, reps=REPS, seed=5)
+    assert p == pytest.approx(1.0 - q, abs=1e-12)
+    assert (lo, hi) == pytest.approx((1.0 - qhi, 1.0 - qlo), abs=1e-12)
+    assert lo < hi  # a real interval, so the mirror is not a 0-width coincidence
+
+
 def test_bootstrap_ci_contains_point_narrows_and_is_seeded():
     rng = np.random.default_rng(1)
     few, many = rng.normal(0, 1, 5), rng.normal(0, 1, 80)

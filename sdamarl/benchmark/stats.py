@@ -185,12 +185,24 @@ def probability_of_improvement(
     point = float(metrics.probability_of_improvement(a, b))
     if min(a.shape[0], b.shape[0]) < 2:
         return point, math.nan, math.nan
+    # The bootstrap resamples its first array first, so (x, y) and (y, x) would draw different
+    # replicates. Resample the pair in one canonical order instead: then every replicate of
+    # P(Y > X) is 1 - its P(X > Y), and the two intervals mirror exactly.
+    swap = _order_key(b) < _order_key(a)
+    first, second = (b, a) if swap else (a, b)
     with _seeded(seed):
         _, ci = rly.get_interval_estimates(
-            {"xy": [a, b]}, _p_greater, reps=reps, confidence_interval_size=confidence
+            {"xy": [first, second]}, _p_greater, reps=reps, confidence_interval_size=confidence
         )
     low, high = np.asarray(ci["xy"], dtype=float).reshape(-1)
+    if swap:
+        low, high = 1.0 - high, 1.0 - low
     return point, float(low), float(high)
+
+
+def _order_key(a: np.ndarray) -> tuple[tuple[int, ...], bytes]:
+    """A total order on score arrays (shape, then bytes) that does not depend on argument order."""
+    return a.shape, np.ascontiguousarray(a).tobytes()
 
 
 def frames_to_threshold(
