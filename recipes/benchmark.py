@@ -47,6 +47,7 @@ from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summar
 from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import (
     drift,
+    group_cells,
     in_ledger,
     ledger_folder,
     ledger_run_config,
@@ -293,6 +294,8 @@ def run(root: Path, cfg: DictConfig) -> list[dict]:
     cells = [c for c in planned if ledger is None or not in_ledger(ledger, c)]
     if len(cells) < len(planned):
         print(f"{len(planned) - len(cells)} cells are done in the ledger {shown(ledger)}: skipped")
+    if ledger is not None and cells:
+        refuse_mixed_groups(ledger, cells, cfg)
     if cfg.runner.threads:
         torch.set_num_threads(cfg.runner.threads)
     scenarios = list(dict.fromkeys(c.scenario for c in cells))
@@ -311,6 +314,28 @@ def run(root: Path, cfg: DictConfig) -> list[dict]:
     failed = [r["cell"] for r in results if r["status"] == "failed"]
     print(f"{len(results)} cells in {(time.perf_counter() - t0) / 60:.1f} min; failed: {failed or 'none'}")
     return results
+
+
+def refuse_mixed_groups(ledger: Path, cells: list[Cell], cfg: DictConfig) -> None:
+    """A ledger group holds one config. Before ``cells`` run into ``ledger``, compare every cell
+    the ledger holds of their groups (any scenario, any seed) with the config it resolves to now:
+    if one ran another value of a key (a recipe default changed since), the new cells would sit
+    beside it in one table row, so the run is refused, naming each key. Keys added since the
+    ledger's cells ran are said, not refused: most keep the run as it was (a new switch whose
+    default is the old behaviour), and only the reader knows which do not."""
+    moved = drift(ledger, group_cells(ledger, cells), lambda c: run_config(c, cfg))
+    changed = {name: d["changed"] for name, d in moved.items() if d["changed"]}
+    if changed:
+        groups = sorted({name.split("/")[0] for name in changed})
+        keys = sorted({f"{k}: {v[0]!r} there, {v[1]!r} now" for d in changed.values() for k, v in d.items()})
+        raise ValueError(
+            f"the ledger {shown(ledger)} holds {len(changed)} cells of {groups} that ran another config "
+            f"than their cells resolve to now ({'; '.join(keys)}; e.g. {sorted(changed)[0]}), so this "
+            f"run's {len(cells)} cells would mix configs in those groups: run into a ledger of its own "
+            "(ledger=runs/ledger-<name>), or remove those cells from the ledger (git rm -r "
+            f"{shown(ledger)}/<group>) and run the group again"
+        )
+    print_drift({name: d for name, d in moved.items() if d["added"]})
 
 
 def _publish(root: Path, ledger: Path, cfg: DictConfig, cells: list[Cell]) -> dict[str, list[str]]:

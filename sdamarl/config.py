@@ -145,3 +145,43 @@ def check_choices(cfg: DictConfig, choices: Mapping[str, Sequence[Any]]) -> None
         for v in values:
             if v not in allowed:
                 raise ValueError(f"bad value for {key!r}: {v!r}; allowed: {list(allowed)}")
+
+
+#: For each run-config key added to the recipes after runs had been saved, the value that runs what
+#: the code did before the key existed: a saved config that lacks the key ran this value. Each was
+#: the key's default when it was added, checked then by a same-seed run on both commits (identical
+#: metrics). A run resumed or loaded from before the key takes this value, and the results ledger
+#: reads its cells so (``sdamarl.benchmark.ledger.config_changes``). When you add a key to a recipe,
+#: add it here with the value that keeps the old behaviour.
+BEFORE_IT_EXISTED: dict[str, Any] = {
+    "algo": {
+        "actor_batch_priorities": False,  # 98b728c
+        "bc_ratio": None,  # a fixed λ (the default became 0.33 later: e6b124b)
+        "bc_ratio_horizon": 10,  # only read with a bc_ratio
+        "bc_ratio_interval": 4,  # f039687: the rule ran in the diagnostics' rounds, every 4th batch
+        "bc_ratio_batch": 256,  # f039687: on the diagnostics' batch
+        "critic_batch": "replay",  # 0facc1b
+        "lr_scale": 1.0,  # d0425d1
+    },
+    "harvest": {"store": "labelled"},  # 9798913
+    "eval": {"video": False, "video_fps": 20},  # filming off: no metric reads it
+}
+
+
+def before_it_existed() -> dict[str, Any]:
+    """:data:`BEFORE_IT_EXISTED` as ``{dotted key: value}``.
+
+    >>> before_it_existed()["algo.bc_ratio"] is None, before_it_existed()["harvest.store"]
+    (True, 'labelled')
+    """
+    out: dict[str, Any] = {}
+
+    def walk(node: Mapping[str, Any], prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, Mapping):
+                walk(value, f"{prefix}{key}.")
+            else:
+                out[f"{prefix}{key}"] = value
+
+    walk(BEFORE_IT_EXISTED, "")
+    return out

@@ -33,7 +33,7 @@ from envs.config import SCENARIOS
 from sdamarl.algorithms import Algorithm, get_algorithm
 from sdamarl.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
 from sdamarl.collect import make_env
-from sdamarl.config import check_choices, load_config, run_dir, save_config
+from sdamarl.config import before_it_existed, check_choices, load_config, run_dir, save_config
 from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
 from sdamarl.learner import mean_logs
 from sdamarl.loggers import LOGGER_BACKENDS, flat_hparams, make_logger, progress_bar
@@ -96,20 +96,29 @@ def configure(spec: str | Path | type[Algorithm], argv: Sequence[str]) -> DictCo
 
 def keys_added_since(saved: DictConfig, cfg: DictConfig) -> list[str]:
     """The dotted keys of ``cfg`` (the recipe's config now) that the saved config of a run lacks:
-    keys added to the code after the run started. A new key's default keeps the earlier behaviour
-    (the project's rule for new switches), so a resumed run takes it and continues as it ran."""
+    keys added to the code after the run started."""
     have = set(flat_hparams(OmegaConf.to_container(saved, resolve=False)))
     return sorted(k for k in flat_hparams(OmegaConf.to_container(cfg, resolve=False)) if k not in have)
 
 
 def with_keys_added_since(saved: DictConfig, cfg: DictConfig, what: str) -> DictConfig:
-    """``saved`` with the :func:`keys_added_since` it at their values in ``cfg`` (the defaults: the
-    old behaviour), printing them after ``what``; ``saved`` itself when it lacks none."""
+    """``saved`` with the :func:`keys_added_since` it lacks, printed after ``what``: each at the
+    value that runs what the code did before the key existed (``BEFORE_IT_EXISTED``), so the run
+    continues as it ran even where the default has moved since (``algo.bc_ratio``); a key that
+    records no such value at its default in ``cfg`` (the project's rule: a new switch's default is
+    the old behaviour). ``saved`` itself when it lacks none."""
     added = keys_added_since(saved, cfg)
     if not added:
         return saved
-    print(f"{what}: keys added since it started take their defaults: {added}")
-    return OmegaConf.merge(cfg, saved)
+    known = before_it_existed()
+    earlier = {k: known[k] for k in added if k in known}
+    base = cfg.copy()
+    for key, value in earlier.items():
+        OmegaConf.update(base, key, value, merge=False)
+    parts = [f"their values before they existed: {earlier}"] if earlier else []
+    parts += [f"their defaults: {[k for k in added if k not in known]}"] if len(earlier) < len(added) else []
+    print(f"{what}: keys added since it started take {'; '.join(parts)}")
+    return OmegaConf.merge(base, saved)
 
 
 def saved_run_config(folder: str | Path) -> DictConfig:

@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
+from sdamarl.benchmark import ledger as ledger_module
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
 from sdamarl.benchmark.ledger import (
     config_changes,
@@ -543,6 +544,15 @@ def test_config_changes_by_hand():
     assert changed == {"algo.bc": ("None", 0.33), "algo.tau": (0.01, "(absent)")}
     assert added == {"algo.horizon": 10}
     assert config_changes(old, old) == ({}, {})
+    # a cell from before a key of BEFORE_IT_EXISTED ran its value there: the same run while the
+    # recipe keeps it (lr_scale 1.0), a changed one once it does not (bc_ratio: a fixed λ there)
+    before = {"algo": {"lr": 0.1}, "harvest": {}}
+    now = {"algo": {"lr": 0.1, "lr_scale": 1.0, "bc_ratio": 0.33}, "harvest": {"store": "all"}}
+    assert config_changes(before, now) == (
+        {"algo.bc_ratio": ("None", 0.33), "harvest.store": ("labelled", "all")},
+        {},
+    )
+    assert config_changes(before, {"algo": {"lr": 0.1, "lr_scale": 1.0}}) == ({}, {})
 
 
 def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolves_to(tmp_path, capsys):
@@ -564,19 +574,67 @@ def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolve
     assert "ledger cells ran" not in capsys.readouterr().out
 
     OmegaConf.update(run_cfg, "algo.lr", 0.5)  # the cell ran lr 0.5; the recipe now says 0.001
-    del run_cfg.eval["video"]  # and before eval.video existed
+    del run_cfg.eval["threshold"]  # and before eval.threshold existed
+    del run_cfg.eval["video"]  # and eval.video, whose value then BEFORE_IT_EXISTED knows: no drift
     (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
     moved = drift(here, [cell], resolve)
     assert moved == {
-        "maddpg/2v1/seed0": {"changed": {"algo.lr": (0.5, 0.001)}, "added": {"eval.video": False}}
+        "maddpg/2v1/seed0": {"changed": {"algo.lr": (0.5, 0.001)}, "added": {"eval.threshold": 0.08}}
     }
     bench.main([*argv, "action=status"])
     out = capsys.readouterr().out
     assert "1 ledger cells ran another config than they resolve to now" in out
     assert "\n    algo.lr: 0.5 there, 0.001 now (1 cells)\n" in out and "(e.g. maddpg/2v1/seed0)" in out
     assert "1 ledger cells ran before keys that their config sets now" in out
-    assert "\n    eval.video=False (1 cells)\n" in out
+    assert "\n    eval.threshold=0.08 (1 cells)\n" in out and "eval.video" not in out
     assert in_ledger(here, cell)  # said, not removed: the ledger loses nothing
+
+
+def test_a_run_refuses_to_add_cells_to_a_group_whose_ledger_cells_ran_another_config(
+    tmp_path, capsys, monkeypatch
+):
+    """A ledger made before a default changed: its seed 0 ran lr 0.5, the recipe now says 0.001.
+    A run of seed 1 alone (seed 0 not even in its selection) would put a cell of the new config
+    beside it in one table row: refused before anything trains, naming the key. A key added since
+    (eval.video) is said and the run goes on; a ledger of its own runs."""
+    trained: list[list[str]] = []
+    monkeypatch.setattr(
+        bench, "run_cells", lambda cells, *a, **k: trained.append([c.name for c in cells]) or []
+    )
+    argv = ["preset=smoke", f"ledger={tmp_path / 'ledger'}", f"out_dir={tmp_path / 'out'}", *ONE_CELL]
+    cfg = bench.configure(argv)
+    (cell,) = plan_cells(cfg)
+    here = tmp_path / "ledger" / "smoke"
+    there = ledger_cell(here, cell.group, cell.scenario, cell.seed)
+    shutil.copytree(FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0", there)
+    shutil.copyfile(FIXTURE / "smoke" / "benchmark.yaml", here / "benchmark.yaml")
+    run_cfg = OmegaConf.create(ledger_run_config(bench.run_config(cell, cfg)))
+    del run_cfg.eval["threshold"]  # ran before eval.threshold existed
+    (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    bench.main([*argv, "action=run", "seeds=[1]"])
+    out = capsys.readouterr().out
+    assert trained == [["maddpg/2v1/seed1"]] and "\n    eval.threshold=0.08 (1 cells)\n" in out
+
+    # before a key whose earlier value BEFORE_IT_EXISTED knows, and the recipe no longer keeps it
+    del run_cfg.algo["lr_scale"]
+    (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    monkeypatch.setattr(ledger_module, "BEFORE_IT_EXISTED", {"algo": {"lr_scale": 3.0}})
+    with pytest.raises(ValueError, match=r"algo.lr_scale: 3.0 there, 1.0 now"):
+        bench.main([*argv, "action=run", "seeds=[1]"])
+    monkeypatch.undo()
+    monkeypatch.setattr(
+        bench, "run_cells", lambda cells, *a, **k: trained.append([c.name for c in cells]) or []
+    )
+
+    OmegaConf.update(run_cfg, "algo.lr", 0.5)
+    (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    with pytest.raises(
+        ValueError, match=r"1 cells of \['maddpg'\].*algo.lr: 0.5 there, 0.001 now.*mix configs"
+    ):
+        bench.main([*argv, "action=run", "seeds=[1]"])
+    assert len(trained) == 1 and in_ledger(here, cell)  # nothing trained, nothing removed
+    bench.main([*argv, "action=run", "seeds=[1]", f"ledger={tmp_path / 'own'}", f"out_dir={tmp_path / 'o2'}"])
+    assert trained[-1] == ["maddpg/2v1/seed1"]
 
 
 def test_adopt_copies_another_ledgers_cell_only_when_it_is_the_same_run(tmp_path, capsys):
@@ -609,10 +667,10 @@ def test_adopt_copies_another_ledgers_cell_only_when_it_is_the_same_run(tmp_path
     write_source(change={"algo.lr": 0.5})
     assert bench.adopt(cfg)["differ"] == ["maddpg/2v1/seed0"]
     assert "algo.lr: 0.5 there, 0.001 here" in capsys.readouterr().out
-    write_source(drop="eval.video")
+    write_source(drop="eval.threshold")  # a key BEFORE_IT_EXISTED does not know
     assert bench.adopt(cfg)["differ"] == ["maddpg/2v1/seed0"] and not in_ledger(here, cell)
-    assert "eval.video: '(absent)' there, False here" in capsys.readouterr().out
-    out = bench.adopt(bench.configure([*argv, "adopt.new_keys=[eval.video]"]))
+    assert "eval.threshold: '(absent)' there, 0.08 here" in capsys.readouterr().out
+    out = bench.adopt(bench.configure([*argv, "adopt.new_keys=[eval.threshold]"]))
     assert out["adopted"] == ["maddpg/2v1/seed0"] and in_ledger(here, cell)
     info = json.loads((ledger_cell(here, "maddpg", "2v1", 0) / "cell.json").read_text())
     assert info["adopted_from"] == "smoke/other/2v1/seed0"

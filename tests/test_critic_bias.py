@@ -101,13 +101,15 @@ def test_the_tool_on_a_trained_run_and_a_run_of_an_older_commit(tmp_path, capsys
     assert row["frames"] == load_checkpoint(run)["counters"]["frames"]
     assert row["bias"] == pytest.approx(row["q_min_mean"] - row["return_mean"], abs=1e-5)
     assert "| run | q_mean | q_min_mean | return_mean | bias |" in capsys.readouterr().out
-    # a run saved before a key existed loads with that key at its default
+    # a run saved before a key existed loads with that key at its earlier value
     cfg = OmegaConf.load(run / "config.yaml")
     del cfg.algo["critic_batch"]
     OmegaConf.save(cfg, run / "config.yaml")
     loaded = load_run(run, episodes=2)
     assert loaded.cfg.algo.critic_batch == "replay"
-    assert "keys added since it started take their defaults: ['algo.critic_batch']" in capsys.readouterr().out
+    assert (
+        "keys added since it started take their values before they existed: {'algo.critic_batch': 'replay'}"
+    ) in capsys.readouterr().out
     with pytest.raises(ValueError, match="names no run folder"):
         tool.main([f"runs={tmp_path}/nothing*"])
     with pytest.raises(ValueError, match="missing runs="):

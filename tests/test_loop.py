@@ -69,23 +69,29 @@ def test_resume_equals_uninterrupted(tmp_path, swap):
         assert torch.equal(pa[k], pb[k]), k
 
 
-def test_a_run_saved_before_a_key_existed_resumes_with_its_default(tmp_path, capsys):
-    """A checkpointed run whose config.yaml predates keys added since (here algo.critic_batch and
-    algo.lr_scale, removed from it) resumes with those keys at their defaults, says so, and equals
-    the uninterrupted run; a key the run saved keeps the run's value (not today's default)."""
+def test_a_run_saved_before_a_key_existed_resumes_with_its_earlier_value(tmp_path, capsys):
+    """A checkpointed run whose config.yaml predates keys added since (algo.critic_batch,
+    algo.lr_scale and algo.bc_ratio, removed from it) resumes with each at the value that runs what
+    the code did before it existed (BEFORE_IT_EXISTED), not at today's default where that has moved
+    (bc_ratio: a fixed λ then, 0.33 now), says so, and equals the uninterrupted run; a key the run
+    saved keeps the run's value; a key with no recorded earlier value takes its default."""
     from omegaconf import OmegaConf
 
-    straight, _ = _run(tmp_path, "straight", "algo.bc_target=diffusion")
-    _, b = _run(tmp_path, "stopped", "stop_at=200", "algo.bc_target=diffusion")
+    straight, _ = _run(tmp_path, "straight", "algo.bc_target=diffusion", "algo.bc_ratio=null")
+    _, b = _run(tmp_path, "stopped", "stop_at=200", "algo.bc_target=diffusion", "algo.bc_ratio=null")
     saved = OmegaConf.load(b / "config.yaml")
-    del saved.algo["critic_batch"], saved.algo["lr_scale"]
+    del saved.algo["critic_batch"], saved.algo["lr_scale"], saved.algo["bc_ratio"]
+    del saved.algo["tau"]  # no earlier value recorded: its default, which this run had anyway
     OmegaConf.save(saved, b / "config.yaml")
     cfg = sdamarl_recipe.configure([f"resume={b}"])
     assert cfg.algo.critic_batch == "replay" and cfg.algo.lr_scale == 1.0
+    assert cfg.algo.bc_ratio is None  # the recipe's default is 0.33
     assert cfg.algo.bc_target == "diffusion"  # the run's own value, not the recipe's default (stored)
-    assert "keys added since it started take their defaults: ['algo.critic_batch', 'algo.lr_scale']" in (
-        capsys.readouterr().out
-    )
+    out = capsys.readouterr().out
+    assert (
+        "keys added since it started take their values before they existed: {'algo.bc_ratio': None, "
+        "'algo.critic_batch': 'replay', 'algo.lr_scale': 1.0}; their defaults: ['algo.tau']"
+    ) in out
     resumed = sdamarl_recipe.main([f"resume={b}", "logger.progress=false"])
     assert flat(resumed) == pytest.approx(flat(straight), nan_ok=True, rel=0, abs=0)
 

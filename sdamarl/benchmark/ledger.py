@@ -19,6 +19,7 @@ reads ``<cell>``, paths inside the repository are relative to it and any other a
     publish(root, ledger, cfg, cells)         # copy the finished cells of the benchmark folder root
     adopt(source, ledger, cells, groups, resolve)   # copy another ledger's cells that are the same runs
     drift(ledger, cells, resolve)             # ledger cells that ran another config than they resolve to now
+    group_cells(ledger, cells)                # the ledger's cells of the groups of cells, every seed
     data = load_ledger(ledger, cfg)           # BenchmarkData of cfg's cells, from the ledger alone
 """
 
@@ -39,6 +40,7 @@ from sdamarl.benchmark.cells import REPO, Cell, cell_state
 from sdamarl.benchmark.diagnosis import TRAIN_FILE, train_summary
 from sdamarl.benchmark.provenance import code_version
 from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
+from sdamarl.config import BEFORE_IT_EXISTED
 from sdamarl.loggers import flat_hparams
 
 __all__ = [
@@ -48,6 +50,7 @@ __all__ = [
     "adopt",
     "config_changes",
     "drift",
+    "group_cells",
     "in_ledger",
     "ledger_cell",
     "ledger_config",
@@ -96,6 +99,26 @@ def in_ledger(ledger: str | Path, cell: Cell) -> bool:
     """Whether ``cell`` is done in the ledger (its metrics and a done ``cell.json``)."""
     folder = ledger_cell(ledger, cell.group, cell.scenario, cell.seed)
     return cell_state(folder) == "done"
+
+
+def group_cells(ledger: str | Path, cells: Sequence[Cell]) -> list[Cell]:
+    """Every cell done in ``ledger`` of the groups of ``cells``, whatever its scenario and seed,
+    with its group's algorithm and overrides (which depend on neither): the cells a new cell of
+    that group joins in the tables.
+
+    >>> group_cells("no-such-ledger", [Cell("maddpg", "maddpg", "2v1", 0, ())])
+    []
+    """
+    out: dict[str, Cell] = {}
+    for c in cells:
+        for folder in sorted(Path(ledger, c.group).glob("*/seed*")):
+            seed = re.fullmatch(r"seed(\d+)", folder.name)
+            if seed is None:
+                continue
+            kin = Cell(c.group, c.algorithm, folder.parent.name, int(seed.group(1)), c.overrides)
+            if kin.name not in out and in_ledger(ledger, kin):
+                out[kin.name] = kin
+    return list(out.values())
 
 
 def ledger_config(cfg: DictConfig, saved: DictConfig | None = None) -> DictConfig:
@@ -286,12 +309,18 @@ def config_changes(old: Any, new: Any) -> tuple[dict[str, tuple[Any, Any]], dict
     """How the run config ``new`` differs from ``old`` (configs or nested dicts), key by flat key
     (``algo.lr``): ``changed`` maps a key whose value differs, or that ``new`` lacks, to ``(old
     value, new value)`` (:data:`ABSENT` for the missing one); ``added`` maps a key that only ``new``
-    has (one the code of ``old`` did not have yet) to its value.
+    has (one the code of ``old`` did not have yet) to its value. A key of
+    :data:`sdamarl.config.BEFORE_IT_EXISTED` that ``old`` lacks had that value there: the same run if ``new``
+    keeps it, ``changed`` if not.
 
     >>> config_changes({"algo": {"lr": 0.1, "tau": 0.01}}, {"algo": {"lr": 0.2, "bc": None}})
     ({'algo.lr': (0.1, 0.2), 'algo.tau': (0.01, '(absent)')}, {'algo.bc': 'None'})
+    >>> config_changes({"algo": {"lr": 0.1}}, {"algo": {"lr": 0.1, "bc_ratio": 0.33, "lr_scale": 1.0}})
+    ({'algo.bc_ratio': ('None', 0.33)}, {})
     """
     before, after = flat_hparams(old), flat_hparams(new)
+    implied = flat_hparams(BEFORE_IT_EXISTED)  # stringified as the two configs are
+    before.update({k: v for k, v in implied.items() if k in after and k not in before})
     changed = {k: (v, after.get(k, ABSENT)) for k, v in before.items() if after.get(k, ABSENT) != v}
     added = {k: v for k, v in after.items() if k not in before}
     return dict(sorted(changed.items())), dict(sorted(added.items()))
