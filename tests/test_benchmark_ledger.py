@@ -23,7 +23,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from sdamarl.benchmark import ledger as ledger_module
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells
@@ -555,10 +555,9 @@ def test_config_changes_by_hand():
     assert config_changes(before, {"algo": {"lr": 0.1, "lr_scale": 1.0}}) == ({}, {})
 
 
-def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolves_to(tmp_path, capsys):
-    """A ledger cell counts as done whatever config it ran: after a recipe default changes,
-    action=status says which cells ran the old value (and which predate a key added since), so a
-    changed default cannot hide behind old cells."""
+def _ledger_of_one_fixture_cell(tmp_path: Path) -> tuple[list[str], DictConfig, Cell, Path, Path, DictConfig]:
+    """A smoke ledger holding the fixture's maddpg cell with the run config it resolves to now:
+    ``(argv, cfg, cell, ledger, cell folder, run config)``; write the run config back to change it."""
     argv = ["preset=smoke", f"ledger={tmp_path / 'ledger'}", f"out_dir={tmp_path / 'out'}", *ONE_CELL]
     cfg = bench.configure(argv)
     (cell,) = plan_cells(cfg)
@@ -566,9 +565,17 @@ def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolve
     there = ledger_cell(here, cell.group, cell.scenario, cell.seed)
     shutil.copytree(FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0", there)
     shutil.copyfile(FIXTURE / "smoke" / "benchmark.yaml", here / "benchmark.yaml")
-    resolve = lambda c: bench.run_config(c, cfg)  # noqa: E731
-    run_cfg = OmegaConf.create(ledger_run_config(resolve(cell)))
+    run_cfg = OmegaConf.create(ledger_run_config(bench.run_config(cell, cfg)))
     (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
+    return argv, cfg, cell, here, there, run_cfg
+
+
+def test_status_names_the_ledger_cells_whose_config_the_preset_no_longer_resolves_to(tmp_path, capsys):
+    """A ledger cell counts as done whatever config it ran: after a recipe default changes,
+    action=status says which cells ran the old value (and which predate a key added since), so a
+    changed default cannot hide behind old cells."""
+    argv, cfg, cell, here, there, run_cfg = _ledger_of_one_fixture_cell(tmp_path)
+    resolve = lambda c: bench.run_config(c, cfg)  # noqa: E731
     assert drift(here, [cell], resolve) == {}  # the same run: nothing to say
     bench.main([*argv, "action=status"])
     assert "ledger cells ran" not in capsys.readouterr().out
@@ -596,19 +603,12 @@ def test_a_run_refuses_to_add_cells_to_a_group_whose_ledger_cells_ran_another_co
     """A ledger made before a default changed: its seed 0 ran lr 0.5, the recipe now says 0.001.
     A run of seed 1 alone (seed 0 not even in its selection) would put a cell of the new config
     beside it in one table row: refused before anything trains, naming the key. A key added since
-    (eval.video) is said and the run goes on; a ledger of its own runs."""
+    (eval.threshold) is said and the run goes on; a ledger of its own runs."""
     trained: list[list[str]] = []
     monkeypatch.setattr(
         bench, "run_cells", lambda cells, *a, **k: trained.append([c.name for c in cells]) or []
     )
-    argv = ["preset=smoke", f"ledger={tmp_path / 'ledger'}", f"out_dir={tmp_path / 'out'}", *ONE_CELL]
-    cfg = bench.configure(argv)
-    (cell,) = plan_cells(cfg)
-    here = tmp_path / "ledger" / "smoke"
-    there = ledger_cell(here, cell.group, cell.scenario, cell.seed)
-    shutil.copytree(FIXTURE / "smoke" / "maddpg" / "2v1" / "seed0", there)
-    shutil.copyfile(FIXTURE / "smoke" / "benchmark.yaml", here / "benchmark.yaml")
-    run_cfg = OmegaConf.create(ledger_run_config(bench.run_config(cell, cfg)))
+    argv, _, cell, here, there, run_cfg = _ledger_of_one_fixture_cell(tmp_path)
     del run_cfg.eval["threshold"]  # ran before eval.threshold existed
     (there / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg))
     bench.main([*argv, "action=run", "seeds=[1]"])
