@@ -148,11 +148,12 @@ def check_choices(cfg: DictConfig, choices: Mapping[str, Sequence[Any]]) -> None
 
 
 #: For each run-config key added to the recipes after runs had been saved, the value that runs what
-#: the code did before the key existed: a saved config that lacks the key ran this value. Each was
-#: the key's default when it was added, checked then by a same-seed run on both commits (identical
-#: metrics). A run resumed or loaded from before the key takes this value, and the results ledger
-#: reads its cells so (``sdamarl.benchmark.ledger.config_changes``). When you add a key to a recipe,
-#: add it here with the value that keeps the old behaviour.
+#: the code did before the key existed: a saved config that lacks the key ran this value. Each is
+#: the key's default when it was added, which kept the earlier behaviour (the rule for new
+#: switches; where ledger cells were adopted across the change, a same-seed run on both commits
+#: gave identical metrics). A run resumed or loaded from before the key takes this value, and the
+#: results ledger reads its cells so (``sdamarl.benchmark.ledger.config_changes``). When you add a
+#: key to a recipe, add it here with the value that keeps the old behaviour.
 BEFORE_IT_EXISTED: dict[str, Any] = {
     "algo": {
         "actor_batch_priorities": False,  # 98b728c
