@@ -167,22 +167,3 @@ BEFORE_IT_EXISTED: dict[str, Any] = {
     "harvest": {"store": "labelled"},  # 9798913
     "eval": {"video": False, "video_fps": 20},  # filming off: no metric reads it
 }
-
-
-def before_it_existed() -> dict[str, Any]:
-    """:data:`BEFORE_IT_EXISTED` as ``{dotted key: value}``.
-
-    >>> before_it_existed()["algo.bc_ratio"] is None, before_it_existed()["harvest.store"]
-    (True, 'labelled')
-    """
-    out: dict[str, Any] = {}
-
-    def walk(node: Mapping[str, Any], prefix: str) -> None:
-        for key, value in node.items():
-            if isinstance(value, Mapping):
-                walk(value, f"{prefix}{key}.")
-            else:
-                out[f"{prefix}{key}"] = value
-
-    walk(BEFORE_IT_EXISTED, "")
-    return out

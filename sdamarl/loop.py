@@ -33,7 +33,7 @@ from envs.config import SCENARIOS
 from sdamarl.algorithms import Algorithm, get_algorithm
 from sdamarl.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_everything, set_rng_state
 from sdamarl.collect import make_env
-from sdamarl.config import before_it_existed, check_choices, load_config, run_dir, save_config
+from sdamarl.config import BEFORE_IT_EXISTED, check_choices, load_config, run_dir, save_config
 from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
 from sdamarl.learner import mean_logs
 from sdamarl.loggers import LOGGER_BACKENDS, flat_hparams, make_logger, progress_bar
@@ -110,13 +110,15 @@ def with_keys_added_since(saved: DictConfig, cfg: DictConfig, what: str) -> Dict
     added = keys_added_since(saved, cfg)
     if not added:
         return saved
-    known = before_it_existed()
-    earlier = {k: known[k] for k in added if k in known}
+    known = OmegaConf.create(BEFORE_IT_EXISTED)
+    recorded = flat_hparams(known)
+    earlier = {k: OmegaConf.select(known, k) for k in added if k in recorded}
     base = cfg.copy()
     for key, value in earlier.items():
         OmegaConf.update(base, key, value, merge=False)
+    defaults = [k for k in added if k not in earlier]
     parts = [f"their values before they existed: {earlier}"] if earlier else []
-    parts += [f"their defaults: {[k for k in added if k not in known]}"] if len(earlier) < len(added) else []
+    parts += [f"their defaults: {defaults}"] if defaults else []
     print(f"{what}: keys added since it started take {'; '.join(parts)}")
     return OmegaConf.merge(base, saved)
 
