@@ -10,6 +10,8 @@
 # cells (action=adopt); the two algo.critic_batch=interaction arms keep source 1 out of the critic's
 # TD loss, with and without the BC term; sdamarl_harvest_all gives the critic every harvest step as
 # source 0 (unselected) while the BC term clones the labelled ones (harvest.store=all).
+# sdamarl_diffusion_mixed (added after them): the diffusion agents learn from the replay, as without
+# supervision, while the labels still choose source 1 for the BC rows (algo.diffusion_batch=mixed).
 #   python recipes/benchmark.py preset=diagnosis out_dir=runs/benchmark-diagnosis
 preset: diagnosis
 scenarios: [2v1]
@@ -23,7 +25,7 @@ studies:
          maddpg, matd3, sdamarl_stored_twin,
          sdamarl_stored_twin_no_bc, sdamarl_stored_twin_no_supervision, sdamarl_critic_interaction,
          sdamarl_no_bc_critic_interaction, sdamarl_harvest_all, sdamarl_critic_interaction_td,
-         sdamarl_no_bc_critic_interaction_td]
+         sdamarl_no_bc_critic_interaction_td, sdamarl_diffusion_mixed]
   diffusion_steps: []
   ablation: []
 # Every SDA-MARL arm pins the defaults it was measured against (algo.base=maddpg,
@@ -49,3 +51,4 @@ groups:
   sdamarl_critic_interaction_td: {label: 'new default, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.critic_batch=interaction, algo.actor_batch_priorities=true, algo.bc_ratio=null]}
   sdamarl_no_bc_critic_interaction_td: {label: 'new default w/o BC term, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.actor_batch_priorities=true, algo.bc_ratio=null]}
   sdamarl_harvest_all: {label: 'new default, every harvest step in source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all, algo.bc_ratio=null]}
+  sdamarl_diffusion_mixed: {label: 'new default, diffusion agents on the replay', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.diffusion_batch=mixed, algo.bc_ratio=null]}

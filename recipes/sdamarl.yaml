@@ -46,6 +46,9 @@ algo:
                          #   actors and their BC term, not the critic's TD loss; beyond the paper, a probe)
   actor_batch_priorities: false  # with critic_batch=interaction: the critic's TD errors on the actors' batch
                          #   set its priorities too (else source 1's stay at the maximum and fill the batch)
+  diffusion_batch: null   # the diffusion agents learn from: null (Alg. 3 line 17: harvested, source 1, with
+                         #   supervision; the replay without) | harvested | mixed (the replay, both sources,
+                         #   while the labels still choose source 1 for the BC rows; beyond the paper)
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.algorithms.register_loss
   critic_loss: twin_q

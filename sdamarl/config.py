@@ -162,6 +162,7 @@ BEFORE_IT_EXISTED: dict[str, Any] = {
         "bc_ratio_interval": 4,  # f039687: the rule ran in the diagnostics' rounds, every 4th batch
         "bc_ratio_batch": 256,  # f039687: on the diagnostics' batch
         "critic_batch": "replay",  # 0facc1b
+        "diffusion_batch": None,  # the paper's pairing with algo.supervised
         "lr_scale": 1.0,  # d0425d1
     },
     "harvest": {"store": "labelled"},  # 9798913

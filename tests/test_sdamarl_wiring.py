@@ -200,6 +200,17 @@ def test_ema_schedule_and_bc_switch():
         assert torch.equal(e, before[k]), k
 
 
+def _diffusion_batches(run: _Run, updates: int = 3) -> tuple[list, list]:
+    """The ``source`` column of every batch the diffusion actor and the diffusion critic saw."""
+    actor_seen, critic_seen = [], []
+    _seen_by(run.algo.diffusion_loss, actor_seen)
+    _seen_by(run.algo.d_critic_loss, critic_seen)
+    for _ in range(updates):
+        run.update()
+    assert len(actor_seen) == len(critic_seen) == updates
+    return actor_seen, critic_seen
+
+
 def test_diffusion_agents_draw_from_source_one_only():
     """With supervision the diffusion losses see harvested transitions only (Alg. 3 line 17)."""
     run = _Run("algo.diffusion_interval=1")
@@ -214,6 +225,40 @@ def test_diffusion_agents_draw_from_source_one_only():
     for obs in seen:
         # every row of every diffusion batch is one of the 32 source-1 observations
         assert (obs.flatten(1)[:, None] == flat[None]).all(-1).any(-1).all()
+
+
+@pytest.mark.parametrize(
+    ("extra", "both_sources"),
+    [
+        ((), False),  # null with supervision: harvested (line 17)
+        (("algo.diffusion_batch=harvested",), False),
+        (("algo.diffusion_batch=mixed",), True),  # decoupled: the replay, labels still on
+        (("algo.supervised=false",), True),  # null without supervision: the replay
+    ],
+)
+def test_diffusion_batch_chooses_what_the_diffusion_agents_learn_from(extra, both_sources):
+    """``algo.diffusion_batch``: the diffusion actor and critic both draw source 1 only
+    (``harvested``) or the replay's two sources (``mixed``, 64 of 96 rows source 0); ``mixed``
+    keeps the labeller, so the harvest still fills source 1 for the normal agents' BC rows."""
+    run = _Run("algo.diffusion_interval=1", *extra)
+    actor_seen, critic_seen = _diffusion_batches(run)
+    rows = torch.cat(actor_seen + critic_seen)
+    if both_sources:
+        assert (rows == 0).any() and (rows == 1).any()
+    else:
+        assert (rows == 1).all()
+    assert (run.algo.labeller is not None) == ("algo.supervised=false" not in extra)
+
+
+def test_diffusion_batch_harvested_needs_supervision():
+    env = make_env({"scenario": "2v1", "n_obstacles": 0, "compile_physics": False}, 2, seed=0)
+    cfg = _cfg("algo.supervised=false", "algo.diffusion_batch=harvested")
+    with pytest.raises(ValueError, match=r"'algo.diffusion_batch': 'harvested' with algo.supervised=false"):
+        SDAMARL(cfg, env)
+    cfg = _cfg("algo.diffusion_batch=fresh")
+    allowed = r"allowed: \[None, 'harvested', 'mixed'\]"
+    with pytest.raises(ValueError, match=r"'algo.diffusion_batch': 'fresh'; " + allowed):
+        SDAMARL(cfg, env)
 
 
 # ------------------------------------------------------------------------------------ importance weights

@@ -100,6 +100,13 @@ CRITIC_BATCHES = ("replay", "interaction")
 #: the critic sees the diffusion policy's rollouts unselected, docs/sdamarl_diagnosis.md).
 HARVEST_STORES = ("labelled", "all")
 
+#: ``algo.diffusion_batch``: what the diffusion agents (policy and critics) learn from. ``null``: the
+#: paper's pairing, ``harvested`` (source 1, Alg. 3 line 17) with supervision and ``mixed`` (the
+#: replay, both sources) without; ``mixed`` with supervision decouples the two: the diffusion agents
+#: learn from every transition while the labels still choose source 1, the normal agents' BC rows
+#: (beyond the paper, docs/sdamarl_diagnosis.md). ``harvested`` needs ``algo.supervised=true``.
+DIFFUSION_BATCHES = (None, "harvested", "mixed")
+
 
 def base_settings(algo: DictConfig) -> dict[str, Any]:
     """What ``algo.base`` makes of the normal agents; explicit ``algo.*`` values override.
@@ -408,6 +415,7 @@ class SDAMARL(OffPolicyAlgorithm):
         "algo.bc_target": BC_TARGETS,
         "algo.critic_batch": CRITIC_BATCHES,
         "harvest.store": HARVEST_STORES,
+        "algo.diffusion_batch": DIFFUSION_BATCHES,
     }
 
     @classmethod
@@ -418,6 +426,11 @@ class SDAMARL(OffPolicyAlgorithm):
         if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or h <= 0):
             raise ValueError(f"bad value for 'algo.ema_horizon': {h!r}; allowed: null or a number > 0")
         check_bc_ratio(cfg)
+        if cfg.algo.get("diffusion_batch") == "harvested" and not cfg.algo.supervised:
+            raise ValueError(
+                "bad value for 'algo.diffusion_batch': 'harvested' with algo.supervised=false (no "
+                "labels, so no source 1 to learn from); allowed there: null or 'mixed'"
+            )
         abp = cfg.algo.get("actor_batch_priorities", False)
         if not isinstance(abp, bool):
             raise ValueError(f"bad value for 'algo.actor_batch_priorities': {abp!r}; allowed: true or false")
@@ -496,10 +509,11 @@ class SDAMARL(OffPolicyAlgorithm):
             self.diffusion_loss = resolve_loss("diffusion", a.diffusion_loss)(self, a)
             self.d_critic_loss = resolve_loss("diffusion_critic", a.diffusion_critic_loss)(self, a)
             d_lr = float(a.diffusion_lr or a.lr)
+            d_batch = a.get("diffusion_batch") or ("harvested" if a.supervised else "mixed")
             on = {
-                "batch": "harvested" if a.supervised else "mixed",
+                "batch": d_batch,
                 "every": int(a.diffusion_interval),
-                "ready": self._has_harvest if a.supervised else None,
+                "ready": self._has_harvest if d_batch == "harvested" else None,
             }
             self.steps += [
                 self._step(
@@ -621,7 +635,7 @@ class SDAMARL(OffPolicyAlgorithm):
             "replay": lambda: rb.sample(bs),  # line 16: both sources
             "interaction": lambda: rb.sample_source(0, bs),  # algo.critic_batch=interaction
             "harvested": lambda: rb.sample_harvested(bs),  # line 17: source 1
-            "mixed": lambda: rb.sample(bs),  # supervised=false: a draw of its own
+            "mixed": lambda: rb.sample(bs),  # algo.diffusion_batch=mixed: a draw of its own
         }
 
     def before_batch(
