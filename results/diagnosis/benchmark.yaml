@@ -39,6 +39,7 @@ studies:
   - sdamarl_harvest_all
   - sdamarl_critic_interaction_td
   - sdamarl_no_bc_critic_interaction_td
+  - sdamarl_diffusion_mixed
   diffusion_steps: []
   ablation: []
 groups:
@@ -240,6 +241,14 @@ groups:
     - algo.bc_target=stored
     - algo.base=twin
     - harvest.store=all
+    - algo.bc_ratio=null
+  sdamarl_diffusion_mixed:
+    label: new default, diffusion agents on the replay
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - algo.diffusion_batch=mixed
     - algo.bc_ratio=null
 robustness:
   current:
