@@ -12,6 +12,8 @@
 # source 0 (unselected) while the BC term clones the labelled ones (harvest.store=all).
 # sdamarl_diffusion_mixed (added after them): the diffusion agents learn from the replay, as without
 # supervision, while the labels still choose source 1 for the BC rows (algo.diffusion_batch=mixed).
+# Its harvest tracked better but Algorithm 1 labelled few of its steps, so the last two arms label
+# holding steps valid too (labels.hold=true), with the diffusion agents on source 1 and on the replay.
 #   python recipes/benchmark.py preset=diagnosis out_dir=runs/benchmark-diagnosis
 preset: diagnosis
 scenarios: [2v1]
@@ -25,7 +27,8 @@ studies:
          maddpg, matd3, sdamarl_stored_twin,
          sdamarl_stored_twin_no_bc, sdamarl_stored_twin_no_supervision, sdamarl_critic_interaction,
          sdamarl_no_bc_critic_interaction, sdamarl_harvest_all, sdamarl_critic_interaction_td,
-         sdamarl_no_bc_critic_interaction_td, sdamarl_diffusion_mixed]
+         sdamarl_no_bc_critic_interaction_td, sdamarl_diffusion_mixed,
+         sdamarl_hold_twin, sdamarl_hold_mixed]
   diffusion_steps: []
   ablation: []
 # Every SDA-MARL arm pins the defaults it was measured against (algo.base=maddpg,
@@ -52,3 +55,5 @@ groups:
   sdamarl_no_bc_critic_interaction_td: {label: 'new default w/o BC term, critic on source 0, priorities kept', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_weight=0.0, algo.critic_batch=interaction, algo.actor_batch_priorities=true, algo.bc_ratio=null]}
   sdamarl_harvest_all: {label: 'new default, every harvest step in source 0', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, harvest.store=all, algo.bc_ratio=null]}
   sdamarl_diffusion_mixed: {label: 'new default, diffusion agents on the replay', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.diffusion_batch=mixed, algo.bc_ratio=null]}
+  sdamarl_hold_twin: {label: 'new default, labels accept holding', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, labels.hold=true, algo.bc_ratio=null]}
+  sdamarl_hold_mixed: {label: 'new default, labels accept holding, diffusion agents on the replay', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, labels.hold=true, algo.diffusion_batch=mixed, algo.bc_ratio=null]}
