@@ -40,6 +40,7 @@ studies:
   - sdamarl_critic_interaction_td
   - sdamarl_no_bc_critic_interaction_td
   - sdamarl_diffusion_mixed
+  - sdamarl_hold_twin
   diffusion_steps: []
   ablation: []
 groups:
@@ -248,6 +249,23 @@ groups:
     overrides:
     - algo.bc_target=stored
     - algo.base=twin
+    - algo.diffusion_batch=mixed
+    - algo.bc_ratio=null
+  sdamarl_hold_twin:
+    label: new default, labels accept holding
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - labels.hold=true
+    - algo.bc_ratio=null
+  sdamarl_hold_mixed:
+    label: new default, labels accept holding, diffusion agents on the replay
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
+    - labels.hold=true
     - algo.diffusion_batch=mixed
     - algo.bc_ratio=null
 robustness:
