@@ -41,6 +41,7 @@ studies:
   - sdamarl_no_bc_critic_interaction_td
   - sdamarl_diffusion_mixed
   - sdamarl_hold_twin
+  - sdamarl_hold_mixed
   diffusion_steps: []
   ablation: []
 groups:
