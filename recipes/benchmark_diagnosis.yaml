@@ -14,6 +14,7 @@
 # supervision, while the labels still choose source 1 for the BC rows (algo.diffusion_batch=mixed).
 # Its harvest tracked better but Algorithm 1 labelled few of its steps, so the last two arms label
 # holding steps valid too (labels.hold=true), with the diffusion agents on source 1 and on the replay.
+# sdamarl_stored_twin_rerun: their reference's config again, on the machine those three arms ran on.
 #   python recipes/benchmark.py preset=diagnosis out_dir=runs/benchmark-diagnosis
 preset: diagnosis
 scenarios: [2v1]
@@ -28,7 +29,7 @@ studies:
          sdamarl_stored_twin_no_bc, sdamarl_stored_twin_no_supervision, sdamarl_critic_interaction,
          sdamarl_no_bc_critic_interaction, sdamarl_harvest_all, sdamarl_critic_interaction_td,
          sdamarl_no_bc_critic_interaction_td, sdamarl_diffusion_mixed,
-         sdamarl_hold_twin, sdamarl_hold_mixed]
+         sdamarl_hold_twin, sdamarl_hold_mixed, sdamarl_stored_twin_rerun]
   diffusion_steps: []
   ablation: []
 # Every SDA-MARL arm pins the defaults it was measured against (algo.base=maddpg,
@@ -57,3 +58,4 @@ groups:
   sdamarl_diffusion_mixed: {label: 'new default, diffusion agents on the replay', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.diffusion_batch=mixed, algo.bc_ratio=null]}
   sdamarl_hold_twin: {label: 'new default, labels accept holding', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, labels.hold=true, algo.bc_ratio=null]}
   sdamarl_hold_mixed: {label: 'new default, labels accept holding, diffusion agents on the replay', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, labels.hold=true, algo.diffusion_batch=mixed, algo.bc_ratio=null]}
+  sdamarl_stored_twin_rerun: {label: 'stored + twin base, rerun beside the later arms', algorithm: sdamarl, overrides: [algo.bc_target=stored, algo.base=twin, algo.bc_ratio=null]}
