@@ -42,6 +42,7 @@ studies:
   - sdamarl_diffusion_mixed
   - sdamarl_hold_twin
   - sdamarl_hold_mixed
+  - sdamarl_stored_twin_rerun
   diffusion_steps: []
   ablation: []
 groups:
@@ -268,6 +269,13 @@ groups:
     - algo.base=twin
     - labels.hold=true
     - algo.diffusion_batch=mixed
+    - algo.bc_ratio=null
+  sdamarl_stored_twin_rerun:
+    label: stored + twin base, rerun beside the later arms
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_target=stored
+    - algo.base=twin
     - algo.bc_ratio=null
 robustness:
   current:
