@@ -44,8 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import SCENARIOS
 from sdamarl.benchmark.cells import REPO, Cell, cell_command, plan_cells, summarize_states
-from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import (
+    MACHINE_KEYS,
     drift,
     group_cells,
     in_ledger,
@@ -56,6 +56,7 @@ from sdamarl.benchmark.ledger import (
     neutral,
     shown,
 )
+from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.ledger import write_config as write_ledger_config
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
@@ -163,44 +164,65 @@ def configure(argv: list[str]) -> DictConfig:
     return cfg
 
 
-def frozen_changes(old: DictConfig, new: DictConfig) -> list[str]:
+def frozen_changes(
+    old: DictConfig, new: DictConfig, has_cells: Callable[[str], bool] = lambda group: True
+) -> list[str]:
     """The :data:`FROZEN` keys and groups that differ between the config of existing cells
     (``old``) and ``new``; a budget counts on every scenario ``old`` plans (where its cells may be),
     as ``budgets.<scenario>``. A group whose definition differs but whose every cell resolves to
     the same run config under both (:func:`same_runs`: a new label, an override that pins what the
-    recipe already does) is not a change."""
+    recipe already does) is not a change, nor is one with no cell where ``old``'s cells are
+    (``has_cells(group)`` false: ``old`` records every group of its preset, run or not, and
+    nothing ran with the old definition)."""
     changed = [k for k in FROZEN if k != "budgets" and OmegaConf.select(old, k) != OmegaConf.select(new, k)]
     planned = dict.fromkeys([*old.scenarios, *(s for ss in group_scenarios(old).values() for s in ss)])
     changed += [f"budgets.{sc}" for sc in planned if budget(old, sc) != budget(new, sc)]
     changed += [
         f"groups.{g}"
         for g in old.groups
-        if g in new.groups and old.groups[g] != new.groups[g] and not same_runs(old, new, g)
+        if g in new.groups and old.groups[g] != new.groups[g] and has_cells(g) and not same_runs(old, new, g)
     ]
     return changed
 
 
+def cells_under(folder: Path) -> Callable[[str], bool]:
+    """``has_cells`` of :func:`frozen_changes` for a folder that keeps cells as
+    ``<group>/<scenario>/seed<k>`` (a ledger; a benchmark folder's ``cells/``), finished or not."""
+    return lambda group: any((folder / group).glob("*/seed*"))
+
+
 def same_runs(old: DictConfig, new: DictConfig, group: str) -> bool:
     """Whether ``group`` defined as in ``old`` and as in ``new`` is the same runs: every cell of it
-    that ``new`` plans resolves to the same run config (:func:`run_config`) with either definition.
-    So a group can be relabelled, or pin a recipe default's value before that default changes
-    (``algo.bc_ratio=null``), without starting its ledger anew; a change of what runs cannot."""
-    mixed = copy.deepcopy(new)
-    OmegaConf.update(mixed, f"groups.{group}", old.groups[group], merge=False)
+    that ``old`` or ``new`` plans (:func:`plan_cells`: where its cells are, and where they will be)
+    resolves to the same run config (:func:`run_config`) with either definition. So a group can be
+    relabelled, or pin a recipe default's value before that default changes
+    (``algo.bc_ratio=null``), without starting its ledger anew; a change of what runs cannot. A
+    group neither plans is not shown to be the same runs."""
+
+    def runs(base: DictConfig, definition: Any) -> dict[str, dict[str, Any]]:
+        mixed = copy.deepcopy(base)
+        OmegaConf.update(mixed, f"groups.{group}", definition, merge=False)
+        cells = [c for c in plan_cells(mixed) if c.group == group]
+        return {c.name: ledger_run_config(run_config(c, mixed)) for c in cells}
+
+    # old as saved lacks the machine's keys (a ledger's benchmark.yaml): new's resolve its cells
+    machine = OmegaConf.create({k: new[k] for k in MACHINE_KEYS if k in new})
+    planned = (OmegaConf.merge(old, machine), new)
     try:
-        before = {c.name: c for c in plan_cells(mixed) if c.group == group}
-        after = [c for c in plan_cells(new) if c.group == group]
-        return all(
-            c.name in before
-            and ledger_run_config(run_config(c, new)) == ledger_run_config(run_config(before[c.name], mixed))
-            for c in after
-        )
-    except (ValueError, KeyError, TypeError, OmegaConfBaseException):  # the old definition no longer resolves
+        pairs = [(runs(base, old.groups[group]), runs(base, new.groups[group])) for base in planned]
+    except (ValueError, KeyError, TypeError, OmegaConfBaseException):  # a definition no longer resolves
         return False
+    return any(before for before, _ in pairs) and all(before == after for before, after in pairs)
 
 
-def _check_same_cells(old: DictConfig, cfg: DictConfig, what: str, instead: str) -> None:
-    changed = frozen_changes(old, cfg)
+def _check_same_cells(
+    old: DictConfig,
+    cfg: DictConfig,
+    what: str,
+    instead: str,
+    has_cells: Callable[[str], bool] = lambda g: True,
+) -> None:
+    changed = frozen_changes(old, cfg, has_cells)
     if changed:
         raise ValueError(f"{what}; this run changes {changed}, so its cells would mix configs: {instead}")
 
@@ -213,14 +235,15 @@ def benchmark_folder(cfg: DictConfig) -> Path:
     root = Path(cfg.out_dir) if cfg.out_dir else REPO / "runs" / f"benchmark-{cfg.preset}"
     if (root / "benchmark.yaml").exists():
         old = OmegaConf.load(root / "benchmark.yaml")
-        _check_same_cells(old, cfg, f"{root} holds cells", "use another out_dir=... (or the saved values)")
+        instead_here = "use another out_dir=... (or the saved values)"
+        _check_same_cells(old, cfg, f"{root} holds cells", instead_here, cells_under(root / "cells"))
     ledger = ledger_folder(cfg)
     instead = "use ledger=null or a ledger of its own (ledger=runs/ledger-<name>)"
     if ledger is not None and (ledger / "benchmark.yaml").exists():
         saved = OmegaConf.load(ledger / "benchmark.yaml")
-        _check_same_cells(saved, cfg, f"the ledger {shown(ledger)} holds cells", instead)
+        _check_same_cells(saved, cfg, f"the ledger {shown(ledger)} holds cells", instead, cells_under(ledger))
         renewed = [g for g in cfg.groups if g in saved.groups and saved.groups[g] != cfg.groups[g]]
-        if renewed:  # the same runs, defined anew (same_runs): the ledger records them, and only them
+        if renewed:  # the same runs, or no runs yet, defined anew: the ledger records them, and only them
             for g in renewed:
                 OmegaConf.update(saved, f"groups.{g}", cfg.groups[g], merge=False)
             write_ledger_config(ledger, saved)

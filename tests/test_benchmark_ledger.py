@@ -393,9 +393,33 @@ def test_a_group_defined_anew_as_the_same_runs_keeps_its_ledger(tmp_path):
     renewed = OmegaConf.load(ledger / "benchmark.yaml")
     assert renewed.groups.maddpg.label == "MADDPG (relabelled)"
     assert list(renewed.seeds) == list(saved.seeds)  # a status or report run selects nothing into it
+    (ledger / "maddpg" / "2v1" / "seed0").mkdir(parents=True)  # a cell of it (its files do not matter)
     with pytest.raises(ValueError, match=r"the ledger .* changes \['groups\.maddpg'\].*would mix configs"):
         bench.benchmark_folder(_one_cell_cfg(tmp_path, changed, f"out_dir={tmp_path / 'other'}"))
     assert OmegaConf.load(ledger / "benchmark.yaml").groups.maddpg.label == "MADDPG (relabelled)"  # kept
+
+
+def test_a_group_with_no_cells_may_be_defined_anew(tmp_path):
+    """The ledger's benchmark.yaml records every group of the preset, run or not. A group with no
+    cell in the ledger (or in the benchmark folder) ran with no definition yet, so a changed run is
+    accepted and recorded; once a cell of it is there, the same change refuses."""
+    cfg = _one_cell_cfg(tmp_path)
+    ledger = tmp_path / "ledger" / "smoke"
+    publish(tmp_path / "bench", ledger, cfg, [])
+    saved = OmegaConf.load(ledger / "benchmark.yaml")
+    other = next(g for g in saved.groups if g != "maddpg")  # recorded, though only maddpg is selected
+    changed = f"groups.{other}={{label: changed, algorithm: maddpg, overrides: [algo.lr=0.5]}}"
+    assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, changed)) == [f"groups.{other}"]
+    assert bench.frozen_changes(saved, _one_cell_cfg(tmp_path, changed), bench.cells_under(ledger)) == []
+    bench.benchmark_folder(_one_cell_cfg(tmp_path, changed))
+    assert OmegaConf.load(ledger / "benchmark.yaml").groups[other].label == "changed"  # recorded
+    (tmp_path / "bench" / "cells" / other / "2v1" / "seed0").mkdir(parents=True)  # started here
+    again = f"groups.{other}={{label: again, algorithm: maddpg, overrides: [algo.lr=0.25]}}"
+    with pytest.raises(ValueError, match=rf"bench holds cells; this run changes \['groups\.{other}'\]"):
+        bench.benchmark_folder(_one_cell_cfg(tmp_path, again))
+    (ledger / other / "2v1" / "seed0").mkdir(parents=True)  # and in the ledger
+    with pytest.raises(ValueError, match=rf"the ledger .* changes \['groups\.{other}'\]"):
+        bench.benchmark_folder(_one_cell_cfg(tmp_path, again, f"out_dir={tmp_path / 'other'}"))
 
 
 def test_the_committed_ledger_holds_the_preset_as_committed(tmp_path):
