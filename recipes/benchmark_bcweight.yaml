@@ -46,3 +46,8 @@ groups:
   # the lambda = 0.1 default, run again on the machine of the arms: the adopted default's cells ran in
   # other sessions and a cell repeats bit for bit only on one platform (docs/benchmark.md)
   sdamarl_rerun: {label: 'λ = 0.1, rerun beside the arms', algorithm: sdamarl, overrides: [algo.bc_ratio=null]}
+  # the default (sdamarl_bc_ratio's config), rerun on 4v2 on the platform where the confirmation's
+  # ablation seeds 3-4 and DSBM ran: the default's own cells ran on an earlier one, and a cell repeats
+  # bit for bit only on one platform. Not in studies.main (no 2v1 cells); its cells:
+  #   python recipes/benchmark.py preset=bcweight 'scenarios=[4v2]' 'studies.main=[sdamarl_bc_ratio_rerun]'
+  sdamarl_bc_ratio_rerun: {label: 'the default, rerun beside the later ablations', algorithm: sdamarl, overrides: [algo.bc_ratio=0.33]}

@@ -28,6 +28,7 @@ studies:
   - sdamarl_bc_half
   - sdamarl_bc_ratio
   - sdamarl_rerun
+  - sdamarl_bc_ratio_rerun
   diffusion_steps: []
   ablation: []
 groups:
@@ -114,6 +115,11 @@ groups:
     algorithm: sdamarl
     overrides:
     - algo.bc_ratio=null
+  sdamarl_bc_ratio_rerun:
+    label: the default, rerun beside the later ablations
+    algorithm: sdamarl
+    overrides:
+    - algo.bc_ratio=0.33
 robustness:
   current:
   - 0.0
