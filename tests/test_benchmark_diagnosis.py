@@ -169,3 +169,63 @@ def test_the_command_writes_its_tables_into_a_files_block_and_nothing_else(tmp_p
         main([str(tmp_path), "--into", str(doc)])
     with pytest.raises(ValueError, match="bad block name 'a b'"):
         write_block(doc, "a b", "x")
+
+
+def _on(folder: Path, torch: str | None) -> None:
+    """Give a cell a cell.json platform record (None: a cell.json without one)."""
+    record = {"status": "done"} if torch is None else {"status": "done", "platform": {"torch": torch}}
+    (folder / "cell.json").write_text(json.dumps(record))
+
+
+def test_a_group_of_another_folder_and_the_cells_of_one_platform(tmp_path, capsys):
+    """``<folder>:<group>`` tables a group of another ledger beside this one's (its label, and P
+    against it as the reference); ``platform`` keeps only the cells whose cell.json matches, so a
+    cell of another platform, or one that never recorded its platform, drops out."""
+    from sdamarl.benchmark.diagnosis import main, split_group
+
+    here, there = tmp_path / "confirm", tmp_path / "bcweight"
+    here.mkdir()
+    there.mkdir()
+    (here / "benchmark.yaml").write_text("studies: {main: [matd3]}\ngroups: {matd3: {label: M}}\n")
+    (there / "benchmark.yaml").write_text("studies: {main: [rerun]}\ngroups: {rerun: {label: R}}\n")
+    for seed, score, torch in ((0, 0.9, "2.15"), (1, 0.2, "2.16"), (2, 0.8, None)):
+        _on(_cell(here, "matd3", seed, score, 300, [0.0], top=""), torch)
+    for seed, score in ((1, 0.5), (2, 0.6)):
+        _on(_cell(there, "rerun", seed, score, 200, [-0.3], top=""), "2.16")
+    other = f"{there}:rerun"
+    assert split_group(here, other) == (there, "rerun") and split_group(here, "matd3") == (here, "matd3")
+
+    every = diagnosis_table(here, [other, "matd3"], reference=other).splitlines()
+    assert every[3].split(" | ")[1:4] == ["90.0", "20.0", "80.0"]  # no filter: all three seeds
+    lines = diagnosis_table(here, [other, "matd3"], reference=other, platform={"torch": "2.16"}).splitlines()
+    rerun, matd3 = (line.split(" | ") for line in lines[2:])
+    assert lines[0].startswith("| arm | seed 1 | seed 2 | mean ± SD |")  # seed 0 is on no platform kept
+    assert rerun[0] == f"| {other}" and rerun[1:3] == ["50.0", "60.0"] and rerun[4] == "–"
+    assert matd3[1:3] == ["20.0", "–"]  # seed 0 ran on 2.15, seed 2 recorded no platform
+    assert matd3[4] == "0.00 [–, –]" and rerun[5] == "200"  # 20 % below both rerun seeds
+    with pytest.raises(
+        ValueError, match=r"reference group 'matd3' on 2v1 in .* on platform \{'torch': '2.17'\}"
+    ):
+        diagnosis_table(here, ["matd3"], reference="matd3", platform={"torch": "2.17"})
+
+    for seed in (1, 2):
+        (there / "rerun" / "2v1" / f"seed{seed}" / "curve.json").write_text(
+            json.dumps([{"frames": 1000, "tracking_accuracy": 0.5}])
+        )
+    (here / "matd3" / "2v1" / "seed1" / "curve.json").write_text(
+        json.dumps([{"frames": 1000, "tracking_accuracy": 0.2}])
+    )
+    main([str(here), "--groups", f"{other},matd3", "--reference", other, "--platform", "torch=2.16"])
+    head, table, _, curves = capsys.readouterr().out.strip().split("\n\n")
+    assert head == "**2v1**, finished seeds per arm (R: 2; M: 1):"  # the other ledger's label
+    assert [line.split(" | ")[0] for line in table.splitlines()[2:]] == ["| R", "| M"]
+    assert curves.splitlines()[3] == "| M | 20.0 | 1 |"
+    with pytest.raises(SystemExit, match=r"bad value for --groups: \['nope'\] not in .*bcweight"):
+        main([str(here), "--groups", f"{there}:nope"])
+    with pytest.raises(SystemExit, match=r"bad value for --groups: .*elsewhere.* has no benchmark\.yaml"):
+        main([str(here), "--groups", f"{tmp_path / 'elsewhere'}:rerun"])
+    for bad in ("torch", "=2.16", "torch=2.16=x"):
+        with pytest.raises(SystemExit, match="bad value for --platform"):
+            main([str(here), "--groups", "matd3", "--reference", "matd3", "--platform", bad])
+    with pytest.raises(SystemExit, match="on platform"):
+        main([str(here), "--groups", "matd3", "--reference", "matd3", "--platform", "torch=2.17"])

@@ -35,6 +35,7 @@ __all__ = [
     "diagnosis_section",
     "diagnosis_table",
     "group_labels",
+    "split_group",
     "train_summary",
     "write_block",
 ]
@@ -95,15 +96,39 @@ def train_summary(folder: str | Path, write: bool = True) -> dict[str, float]:
     return out
 
 
-def _finished(root: Path, groups: Sequence[str], scenario: str) -> dict[str, dict[int, Path]]:
-    """``{group: {seed: folder}}`` of the finished cells (those with ``metrics.json``); groups with
-    none are left out."""
+def split_group(root: str | Path, group: str) -> tuple[Path, str]:
+    """The folder and name of ``group``: a name of ``root``'s, or ``<other folder>:<name>``, a group
+    of another benchmark folder or ledger (``results/bcweight:sdamarl_bc_ratio_rerun``)."""
+    other, sep, name = group.rpartition(":")
+    return (Path(other), name) if sep else (Path(root), group)
+
+
+def _on_platform(folder: Path, platform: Mapping[str, str] | None) -> bool:
+    """Whether the cell's ``cell.json`` platform record matches every ``key: value`` of ``platform``
+    (``None``: every cell does; a cell without the record matches no filter)."""
+    if not platform:
+        return True
+    record = folder / "cell.json"
+    have = (json.loads(record.read_text()).get("platform") or {}) if record.exists() else {}
+    return all(str(have.get(k)) == v for k, v in platform.items())
+
+
+def _finished(
+    root: Path, groups: Sequence[str], scenario: str, platform: Mapping[str, str] | None = None
+) -> dict[str, dict[int, Path]]:
+    """``{group: {seed: folder}}`` of the finished cells (those with ``metrics.json``), of the cells
+    on ``platform`` only when given (:func:`_on_platform`); groups with none are left out. A group
+    may live in another folder (:func:`split_group`)."""
     cells: dict[str, dict[int, Path]] = {}
-    # a benchmark folder keeps its cells under cells/; the results ledger (results/<preset>/) at its top
-    top = root / "cells" if (root / "cells").is_dir() else root
     for group in groups:
-        base = top / group / scenario
-        done = {int(p.name[4:]): p for p in sorted(base.glob("seed*")) if (p / "metrics.json").exists()}
+        where, name = split_group(root, group)
+        # a benchmark folder keeps its cells under cells/; the results ledger (results/<preset>/) at its top
+        top = where / "cells" if (where / "cells").is_dir() else where
+        done = {
+            int(p.name[4:]): p
+            for p in sorted((top / name / scenario).glob("seed*"))
+            if (p / "metrics.json").exists() and _on_platform(p, platform)
+        }
         if done:
             cells[group] = done
     return cells
@@ -126,9 +151,12 @@ def diagnosis_table(
     metric: str = "tracking_accuracy",
     labels: Mapping[str, str] | None = None,
     norms: bool = False,
+    platform: Mapping[str, str] | None = None,
 ) -> str:
     """A Markdown table of the finished cells of ``groups`` on ``scenario`` in the benchmark
-    folder or results ledger ``root``: per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD,
+    folder or results ledger ``root`` (a group may be another folder's, :func:`split_group`; with
+    ``platform``, only the cells whose ``cell.json`` platform matches it, e.g. ``{"torch":
+    "2.16.0+cu132"}``): per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD,
     P(arm better than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`), mean
     updates, frames/s and the diagnostics at the end (means over seeds); with ``norms`` also the
     two gradient norms of :data:`KEPT_SCALARS` (mean over the seeds that kept them, their number in
@@ -136,9 +164,10 @@ def diagnosis_table(
     number."""
     root = Path(root)
     labels = dict(labels or {})
-    cells = _finished(root, groups, scenario)
+    cells = _finished(root, groups, scenario, platform)
     if reference not in cells:
-        raise ValueError(f"no finished cell of the reference group {reference!r} on {scenario} in {root}")
+        on = f" on platform {dict(platform)}" if platform else ""
+        raise ValueError(f"no finished cell of the reference group {reference!r} on {scenario} in {root}{on}")
     scores = {g: {s: _score(p, metric) for s, p in c.items()} for g, c in cells.items()}
     train = {g: {s: train_summary(p) for s, p in c.items()} for g, c in cells.items()}
     seeds = sorted({s for c in cells.values() for s in c})
@@ -185,15 +214,17 @@ def curve_table(
     scenario: str = "2v1",
     metric: str = "tracking_accuracy",
     labels: Mapping[str, str] | None = None,
+    platform: Mapping[str, str] | None = None,
 ) -> str:
-    """A Markdown table of the finished cells' learning curves: per arm the mean over its seeds of
+    """A Markdown table of the finished cells' learning curves (the cells of :func:`diagnosis_table`,
+    ``platform`` as there): per arm the mean over its seeds of
     ``metric`` (in %) at each evaluation (``curve.json``; columns at the first seed's frames, in
     thousands), then the number of seeds. Every cell of one benchmark evaluates at the same frames."""
     root = Path(root)
     labels = dict(labels or {})
     curves = {
         g: [json.loads((p / "curve.json").read_text()) for p in c.values()]
-        for g, c in _finished(root, groups, scenario).items()
+        for g, c in _finished(root, groups, scenario, platform).items()
     }
     if not curves:
         raise ValueError(f"no finished cell of {list(groups)} on {scenario} in {root}")
@@ -221,26 +252,30 @@ def diagnosis_section(
     reference: str = "sdamarl",
     labels: Mapping[str, str] | None = None,
     norms: bool = False,
+    platform: Mapping[str, str] | None = None,
 ) -> str:
     """Per scenario: a heading with each group's finished seeds, :func:`diagnosis_table` and
-    :func:`curve_table` (Markdown). A scenario with no finished cell of ``groups`` is left out; none
-    at all is a ``ValueError``."""
+    :func:`curve_table` (Markdown; ``platform`` as there). A scenario with no finished cell of
+    ``groups`` is left out; none at all is a ``ValueError``."""
     root = Path(root)
     labels = dict(labels or {})
     parts = []
     for sc in scenarios:
-        done = _finished(root, groups, sc)
+        done = _finished(root, groups, sc, platform)
         if not done:
             continue
         counts = "; ".join(f"{labels.get(g, g)}: {len(seeds)}" for g, seeds in done.items())
         parts += [
             f"**{sc}**, finished seeds per arm ({counts}):",
-            diagnosis_table(root, groups, sc, reference=reference, labels=labels, norms=norms),
+            diagnosis_table(
+                root, groups, sc, reference=reference, labels=labels, norms=norms, platform=platform
+            ),
             f"Learning curves, {sc} (tracking accuracy %, mean over each arm's seeds):",
-            curve_table(root, groups, sc, labels=labels),
+            curve_table(root, groups, sc, labels=labels, platform=platform),
         ]
     if not parts:
-        raise ValueError(f"no finished cell of {list(groups)} on {list(scenarios)} in {root}")
+        on = f" on platform {dict(platform)}" if platform else ""
+        raise ValueError(f"no finished cell of {list(groups)} on {list(scenarios)} in {root}{on}")
     return "\n\n".join(parts)
 
 
@@ -267,19 +302,30 @@ def write_block(path: str | Path, block: str, text: str) -> bool:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m sdamarl.benchmark.diagnosis <benchmark folder | results/<preset>> [scenarios]
-    [--groups a,b,...] [--reference g] [--into FILE --block NAME]``: per scenario (comma-separated,
-    default 2v1) the table of every group of the folder's studies (``main`` first, then the others'
-    groups not in it: ``preset=diagnosis``'s arms, ``preset=confirm``'s baselines and ablations) or
-    of ``--groups`` in that order, against ``--reference`` (default the SDA-MARL group ``sdamarl``),
-    then the groups' learning curves (mean over seeds). With ``--into`` and ``--block`` the text
-    replaces the file's ``<!-- NAME -->`` … ``<!-- /NAME -->`` block instead of being printed (how
+    [--groups a,b,...] [--reference g] [--platform K=V,...] [--into FILE --block NAME]``: per
+    scenario (comma-separated, default 2v1) the table of every group of the folder's studies
+    (``main`` first, then the others' groups not in it: ``preset=diagnosis``'s arms,
+    ``preset=confirm``'s baselines and ablations) or of ``--groups`` in that order, against
+    ``--reference`` (default the SDA-MARL group ``sdamarl``), then the groups' learning curves (mean
+    over seeds). A group of ``--groups`` may be another folder's, ``<folder>:<group>`` (the default
+    rerun in ``results/bcweight`` beside ``results/confirm``'s arms). ``--platform
+    torch=2.16.0+cu132`` keeps only the cells whose ``cell.json`` platform matches (a cell repeats
+    bit for bit only on one platform). With ``--into`` and ``--block`` the text replaces the file's
+    ``<!-- NAME -->`` … ``<!-- /NAME -->`` block instead of being printed (how
     ``docs/sdamarl_diagnosis.md``'s tables are made from the ledger)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m sdamarl.benchmark.diagnosis")
     parser.add_argument("root", type=Path, help="a benchmark folder or results/<preset>")
     parser.add_argument("scenario", nargs="?", default="2v1", help="scenarios, comma-separated")
-    parser.add_argument("--groups", default=None, help="comma-separated groups (default: every study's)")
+    parser.add_argument(
+        "--groups",
+        default=None,
+        help="comma-separated groups (default: every study's); <folder>:<group> for another's",
+    )
+    parser.add_argument(
+        "--platform", default=None, help="KEY=VALUE[,...]: only cells whose cell.json platform matches"
+    )
     parser.add_argument("--reference", default="sdamarl", help="the group P(better) is against")
     parser.add_argument("--norms", action="store_true", help="also the gradient norms ‖g_Q‖, ‖g_BC‖")
     parser.add_argument("--into", type=Path, default=None, help="a Markdown file holding the block")
@@ -289,18 +335,37 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise SystemExit("--into and --block go together: the file and the name of its block")
     cfg: Any = OmegaConf.load(args.root / "benchmark.yaml")
     groups = list(dict.fromkeys(g for study in cfg.studies.values() for g in study or ()))
+    labels = group_labels(args.root)
     if args.groups:
         wanted = [g.strip() for g in args.groups.split(",") if g.strip()]
-        unknown = [g for g in wanted if g not in cfg.groups]
-        if unknown:
-            raise SystemExit(
-                f"bad value for --groups: {unknown} not in {args.root}; allowed: {list(cfg.groups)}"
-            )
+        for g in wanted:
+            where, name = split_group(args.root, g)
+            if not (where / "benchmark.yaml").is_file():
+                raise SystemExit(f"bad value for --groups: {g!r}: {where} has no benchmark.yaml")
+            theirs = group_labels(where)
+            if name not in theirs:
+                raise SystemExit(
+                    f"bad value for --groups: [{name!r}] not in {where}; allowed: {list(theirs)}"
+                )
+            labels.setdefault(g, theirs[name])
         groups = wanted
+    platform = None
+    if args.platform:
+        pairs = [p.strip() for p in args.platform.split(",") if p.strip()]
+        bad = [p for p in pairs if p.count("=") != 1 or not p.split("=")[0]]
+        if bad or not pairs:
+            raise SystemExit(
+                f"bad value for --platform: {args.platform!r}; expected KEY=VALUE[,KEY=VALUE...], KEY one of "
+                "cell.json's platform record (cpu, machine, python, torch, torchrl, tensordict)"
+            )
+        platform = dict(p.split("=") for p in pairs)
     scenarios = [sc.strip() for sc in args.scenario.split(",") if sc.strip()]
-    text = diagnosis_section(
-        args.root, groups, scenarios, args.reference, group_labels(args.root), norms=args.norms
-    )
+    try:
+        text = diagnosis_section(
+            args.root, groups, scenarios, args.reference, labels, norms=args.norms, platform=platform
+        )
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     if args.into is None:
         print(text)
         return
