@@ -26,6 +26,7 @@ from omegaconf import OmegaConf
 
 from sdamarl.benchmark.curves import seed_mean_curve
 from sdamarl.benchmark.stats import mean_sd, probability_of_improvement
+from sdamarl.benchmark.tables import PERCENT_METRICS
 
 __all__ = [
     "DIAGNOSTIC_COLUMNS",
@@ -61,6 +62,8 @@ KEPT_SCALARS: dict[str, str] = {
     "diag/grad_norm_bc": "‖g_BC‖",
     "diag/bc_weight": "λ",
 }
+#: the scores ``--metric`` may table: higher is better for each, as P(better) assumes
+HIGHER_IS_BETTER = ("tracking_accuracy", "episode_reward")
 #: how many of the last logged points a scalar's end value averages (one batch is noisy)
 LAST_POINTS = 5
 
@@ -169,6 +172,7 @@ def diagnosis_table(
         on = f" on platform {dict(platform)}" if platform else ""
         raise ValueError(f"no finished cell of the reference group {reference!r} on {scenario} in {root}{on}")
     scores = {g: {s: _score(p, metric) for s, p in c.items()} for g, c in cells.items()}
+    scale, digits = (100, 1) if metric in PERCENT_METRICS else (1, 2)  # accuracy in %, a return as is
     train = {g: {s: train_summary(p) for s, p in c.items()} for g, c in cells.items()}
     seeds = sorted({s for c in cells.values() for s in c})
     head = [
@@ -189,7 +193,7 @@ def diagnosis_table(
                 [[v] for v in vals], [[v] for v in scores[reference].values()]
             )
             p = f"{point:.2f} [{_fmt(lo)}, {_fmt(hi)}]"
-        per_seed = [f"{100 * scores[g][s]:.1f}" if s in scores[g] else "–" for s in seeds]
+        per_seed = [f"{scale * scores[g][s]:.{digits}f}" if s in scores[g] else "–" for s in seeds]
 
         def kept(key: str, g: str = g) -> list[float]:
             return [t[key] for t in train[g].values() if key in t and not math.isnan(t[key])]
@@ -202,7 +206,7 @@ def diagnosis_table(
         for k in KEPT_SCALARS if norms else ():
             n = len(kept(k))
             diag.append(_fmt(avg(k), 3) + (f" ({n})" if 0 < n < len(train[g]) else ""))
-        row = [labels.get(g, g), *per_seed, f"{100 * m:.1f} ± {_fmt(100 * sd, 1)}", p]
+        row = [labels.get(g, g), *per_seed, f"{scale * m:.{digits}f} ± {_fmt(scale * sd, digits)}", p]
         row += [f"{avg('updates'):.0f}", f"{avg('frames_per_s'):.0f}", *diag]
         rows.append("| " + " | ".join(row) + " |")
     return "\n".join(rows)
@@ -253,10 +257,11 @@ def diagnosis_section(
     labels: Mapping[str, str] | None = None,
     norms: bool = False,
     platform: Mapping[str, str] | None = None,
+    metric: str = "tracking_accuracy",
 ) -> str:
-    """Per scenario: a heading with each group's finished seeds, :func:`diagnosis_table` and
-    :func:`curve_table` (Markdown; ``platform`` as there). A scenario with no finished cell of
-    ``groups`` is left out; none at all is a ``ValueError``."""
+    """Per scenario: a heading with each group's finished seeds, :func:`diagnosis_table` of
+    ``metric`` and :func:`curve_table` of tracking accuracy (Markdown; ``platform`` as there). A
+    scenario with no finished cell of ``groups`` is left out; none at all is a ``ValueError``."""
     root = Path(root)
     labels = dict(labels or {})
     parts = []
@@ -265,10 +270,11 @@ def diagnosis_section(
         if not done:
             continue
         counts = "; ".join(f"{labels.get(g, g)}: {len(seeds)}" for g, seeds in done.items())
+        what = "" if metric == "tracking_accuracy" else f" (`{metric}`, the mean of the last 3 evaluations)"
         parts += [
-            f"**{sc}**, finished seeds per arm ({counts}):",
+            f"**{sc}**{what}, finished seeds per arm ({counts}):",
             diagnosis_table(
-                root, groups, sc, reference=reference, labels=labels, norms=norms, platform=platform
+                root, groups, sc, reference, metric, labels=labels, norms=norms, platform=platform
             ),
             f"Learning curves, {sc} (tracking accuracy %, mean over each arm's seeds):",
             curve_table(root, groups, sc, labels=labels, platform=platform),
@@ -328,6 +334,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument("--reference", default="sdamarl", help="the group P(better) is against")
     parser.add_argument("--norms", action="store_true", help="also the gradient norms ‖g_Q‖, ‖g_BC‖")
+    parser.add_argument(
+        "--metric",
+        default="tracking_accuracy",
+        choices=HIGHER_IS_BETTER,
+        help="the score tabled per seed (higher is better: P(better) reads it so)",
+    )
     parser.add_argument("--into", type=Path, default=None, help="a Markdown file holding the block")
     parser.add_argument("--block", default=None, help="the block of --into to replace")
     args = parser.parse_args(argv)
@@ -362,7 +374,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     scenarios = [sc.strip() for sc in args.scenario.split(",") if sc.strip()]
     try:
         text = diagnosis_section(
-            args.root, groups, scenarios, args.reference, labels, norms=args.norms, platform=platform
+            args.root,
+            groups,
+            scenarios,
+            args.reference,
+            labels,
+            norms=args.norms,
+            platform=platform,
+            metric=args.metric,
         )
     except ValueError as e:
         raise SystemExit(str(e)) from None
