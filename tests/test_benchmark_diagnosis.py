@@ -231,17 +231,18 @@ def test_a_group_of_another_folder_and_the_cells_of_one_platform(tmp_path, capsy
         main([str(here), "--groups", "matd3", "--reference", "matd3", "--platform", "torch=2.17"])
 
 
-def test_the_return_is_tabled_as_is_and_other_metrics_are_refused(tmp_path, capsys):
+def test_the_return_is_tabled_as_is_and_p_reads_each_metric_in_its_direction(tmp_path, capsys):
     """``--metric episode_reward``: each seed's return unscaled (accuracy is in %), P(better) with
-    higher better, the metric named in the heading; a metric where lower is better is refused."""
+    higher better, the metric named in the heading; a metric where lower is better gets P in its
+    own direction; a metric the evaluation does not score is refused."""
     from sdamarl.benchmark.diagnosis import main
 
     (tmp_path / "benchmark.yaml").write_text(
         "studies: {main: [sdamarl, no_bc]}\ngroups: {sdamarl: {label: S}, no_bc: {label: N}}\n"
     )
-    for group, ret in (("sdamarl", -73.5), ("no_bc", -76.25)):
+    for group, ret, path in (("sdamarl", -73.5, 3.0), ("no_bc", -76.25, 2.0)):
         folder = _cell(tmp_path, group, 0, 0.5, 300, [0.0])
-        scores = {"mean_last_3": {"tracking_accuracy": 0.5, "episode_reward": ret}}
+        scores = {"mean_last_3": {"tracking_accuracy": 0.5, "episode_reward": ret, "path_length": path}}
         (folder / "metrics.json").write_text(json.dumps(scores))
         (folder / "curve.json").write_text(json.dumps([{"frames": 1000, "tracking_accuracy": 0.5}]))
     main([str(tmp_path), "--metric", "episode_reward"])
@@ -249,6 +250,10 @@ def test_the_return_is_tabled_as_is_and_other_metrics_are_refused(tmp_path, caps
     assert head.startswith("**2v1** (`episode_reward`, the mean of the last 3 evaluations), finished")
     s, n = (line.split(" | ") for line in table.splitlines()[2:])
     assert s[1:3] == ["-73.50", "-73.50 ± –"] and n[1] == "-76.25" and n[3] == "0.00 [–, –]"
+    main([str(tmp_path), "--metric", "path_length"])  # lower is better: the shorter path wins
+    _, table, _, _ = capsys.readouterr().out.strip().split("\n\n")
+    n = table.splitlines()[3].split(" | ")
+    assert n[1] == "2.00" and n[3] == "1.00 [–, –]"
     with pytest.raises(SystemExit):
-        main([str(tmp_path), "--metric", "velocity_difference_tracking_mean"])
+        main([str(tmp_path), "--metric", "speed"])
     assert "invalid choice" in capsys.readouterr().err

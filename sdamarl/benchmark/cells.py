@@ -33,7 +33,7 @@ from omegaconf import DictConfig, OmegaConf
 from sdamarl.benchmark.provenance import code_version, platform_info, resumed_on
 from sdamarl.benchmark.records import budget, cell_folder, group_scenarios, scenario_seeds
 
-__all__ = ["REPO", "Cell", "cell_command", "plan_cells", "run_cell", "stop_live_cells"]
+__all__ = ["REPO", "Cell", "cell_command", "plan_cells", "read_json", "run_cell", "stop_live_cells"]
 
 REPO = Path(__file__).resolve().parents[2]
 #: the training processes running now (a runner stopping on a signal passes it on: they checkpoint)
@@ -112,7 +112,7 @@ def cell_command(cell: Cell, folder: Path, cfg: DictConfig, resume: bool) -> lis
 def cell_state(folder: Path) -> str:
     """``done`` (metrics.json and a done cell.json), ``resumable`` (a checkpoint: interrupted, or
     killed mid-run), ``failed`` (cell.json says so) or ``new``."""
-    info = _read(folder / "cell.json")
+    info = read_json(folder / "cell.json")
     if (folder / "metrics.json").exists() and info.get("status") == "done":
         return "done"
     clean_stop = info.get("returncode") == 0 and (folder / "checkpoint.pt").exists()
@@ -144,7 +144,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
     resume = state == "resumable"
     command = cell_command(cell, folder, cfg, resume)
     timeout = cfg.runner.get("timeout_s")
-    before = _read(folder / "cell.json") if resume else {}
+    before = read_json(folder / "cell.json") if resume else {}
     previous = before.get("wall_s", 0.0)
     version = resumed_on(before.get("code"), code_version(REPO))  # what this piece runs on
     t0 = time.perf_counter()
@@ -222,7 +222,9 @@ def log_path(folder: Path) -> Path:
     return folder.with_name(folder.name + ".log")
 
 
-def _read(path: Path) -> dict:
+def read_json(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path``; ``{}`` when the file is missing or not JSON (a cell killed while
+    writing it)."""
     try:
         return json.loads(path.read_text())
     except (FileNotFoundError, json.JSONDecodeError):

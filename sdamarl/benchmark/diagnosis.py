@@ -24,8 +24,9 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from sdamarl.benchmark.cells import read_json
 from sdamarl.benchmark.curves import seed_mean_curve
-from sdamarl.benchmark.stats import mean_sd, probability_of_improvement
+from sdamarl.benchmark.stats import HIGHER_IS_BETTER, mean_sd, probability_of_improvement
 from sdamarl.benchmark.tables import PERCENT_METRICS
 
 __all__ = [
@@ -62,8 +63,6 @@ KEPT_SCALARS: dict[str, str] = {
     "diag/grad_norm_bc": "‖g_BC‖",
     "diag/bc_weight": "λ",
 }
-#: the scores ``--metric`` may table: higher is better for each, as P(better) assumes
-HIGHER_IS_BETTER = ("tracking_accuracy", "episode_reward")
 #: how many of the last logged points a scalar's end value averages (one batch is noisy)
 LAST_POINTS = 5
 
@@ -111,9 +110,13 @@ def _on_platform(folder: Path, platform: Mapping[str, str] | None) -> bool:
     (``None``: every cell does; a cell without the record matches no filter)."""
     if not platform:
         return True
-    record = folder / "cell.json"
-    have = (json.loads(record.read_text()).get("platform") or {}) if record.exists() else {}
+    have = read_json(folder / "cell.json").get("platform") or {}
     return all(str(have.get(k)) == v for k, v in platform.items())
+
+
+def _where(root: Path, platform: Mapping[str, str] | None) -> str:
+    """Where cells were looked for, for an error message."""
+    return f"{root} on platform {dict(platform)}" if platform else str(root)
 
 
 def _finished(
@@ -160,7 +163,8 @@ def diagnosis_table(
     folder or results ledger ``root`` (a group may be another folder's, :func:`split_group`; with
     ``platform``, only the cells whose ``cell.json`` platform matches it, e.g. ``{"torch":
     "2.16.0+cu132"}``): per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD,
-    P(arm better than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`), mean
+    P(arm better than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`;
+    better as :data:`~sdamarl.benchmark.stats.HIGHER_IS_BETTER` says for ``metric``), mean
     updates, frames/s and the diagnostics at the end (means over seeds); with ``norms`` also the
     two gradient norms of :data:`KEPT_SCALARS` (mean over the seeds that kept them, their number in
     brackets when not all did). Arms with no finished cell are left out; seeds are matched by
@@ -169,8 +173,9 @@ def diagnosis_table(
     labels = dict(labels or {})
     cells = _finished(root, groups, scenario, platform)
     if reference not in cells:
-        on = f" on platform {dict(platform)}" if platform else ""
-        raise ValueError(f"no finished cell of the reference group {reference!r} on {scenario} in {root}{on}")
+        raise ValueError(
+            f"no finished cell of the reference group {reference!r} on {scenario} in {_where(root, platform)}"
+        )
     scores = {g: {s: _score(p, metric) for s, p in c.items()} for g, c in cells.items()}
     scale, digits = (100, 1) if metric in PERCENT_METRICS else (1, 2)  # accuracy in %, a return as is
     train = {g: {s: train_summary(p) for s, p in c.items()} for g, c in cells.items()}
@@ -190,7 +195,7 @@ def diagnosis_table(
             p = "–"
         else:
             point, lo, hi = probability_of_improvement(
-                [[v] for v in vals], [[v] for v in scores[reference].values()]
+                [[v] for v in vals], [[v] for v in scores[reference].values()], HIGHER_IS_BETTER[metric]
             )
             p = f"{point:.2f} [{_fmt(lo)}, {_fmt(hi)}]"
         per_seed = [f"{scale * scores[g][s]:.{digits}f}" if s in scores[g] else "–" for s in seeds]
@@ -280,8 +285,9 @@ def diagnosis_section(
             curve_table(root, groups, sc, labels=labels, platform=platform),
         ]
     if not parts:
-        on = f" on platform {dict(platform)}" if platform else ""
-        raise ValueError(f"no finished cell of {list(groups)} on {list(scenarios)} in {root}{on}")
+        raise ValueError(
+            f"no finished cell of {list(groups)} on {list(scenarios)} in {_where(root, platform)}"
+        )
     return "\n\n".join(parts)
 
 
@@ -337,8 +343,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--metric",
         default="tracking_accuracy",
-        choices=HIGHER_IS_BETTER,
-        help="the score tabled per seed (higher is better: P(better) reads it so)",
+        choices=sorted(HIGHER_IS_BETTER),
+        help="the score tabled per seed (P(better) reads it in its own direction)",
     )
     parser.add_argument("--into", type=Path, default=None, help="a Markdown file holding the block")
     parser.add_argument("--block", default=None, help="the block of --into to replace")
@@ -350,11 +356,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     labels = group_labels(args.root)
     if args.groups:
         wanted = [g.strip() for g in args.groups.split(",") if g.strip()]
+        folders: dict[Path, dict[str, str]] = {args.root: dict(labels)}  # each folder's labels, read once
         for g in wanted:
             where, name = split_group(args.root, g)
-            if not (where / "benchmark.yaml").is_file():
-                raise SystemExit(f"bad value for --groups: {g!r}: {where} has no benchmark.yaml")
-            theirs = group_labels(where)
+            if where not in folders:
+                if not (where / "benchmark.yaml").is_file():
+                    raise SystemExit(f"bad value for --groups: {g!r}: {where} has no benchmark.yaml")
+                folders[where] = group_labels(where)
+            theirs = folders[where]
             if name not in theirs:
                 raise SystemExit(
                     f"bad value for --groups: [{name!r}] not in {where}; allowed: {list(theirs)}"

@@ -36,7 +36,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from sdamarl.benchmark.cells import REPO, Cell, cell_state
+from sdamarl.benchmark.cells import REPO, Cell, cell_state, read_json
 from sdamarl.benchmark.diagnosis import TRAIN_FILE, train_summary
 from sdamarl.benchmark.provenance import code_version
 from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
@@ -181,13 +181,6 @@ def shown(path: str | Path) -> str:
         return str(path)
 
 
-def _read(path: Path) -> dict[str, Any]:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return {}
-
-
 def _write_if_changed(path: Path, text: str) -> None:
     if not path.exists() or path.read_text() != text:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -230,7 +223,7 @@ def publish(
     unknown = [
         c.name
         for c in todo
-        if not _read(cell_folder(root, c.group, c.scenario, c.seed) / "cell.json").get("code")
+        if not read_json(cell_folder(root, c.group, c.scenario, c.seed) / "cell.json").get("code")
     ]
     if unknown and given is None:
         raise ValueError(
@@ -271,7 +264,7 @@ def _publish_cell(root: Path, ledger: Path, cfg: DictConfig, cell: Cell, given: 
             shutil.copyfile(folder / name, target / name)
     run_cfg = ledger_run_config(OmegaConf.to_container(OmegaConf.load(folder / "config.yaml")), folder)
     (target / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(run_cfg)))
-    info = _read(folder / "cell.json")
+    info = read_json(folder / "cell.json")
     kept = {k: info[k] for k in CELL_KEYS if k in info}
     command = list(info.get("command") or ())
     if command and (command[0] == sys.executable or Path(command[0]).name.startswith("python")):
@@ -395,7 +388,7 @@ def adopt(
         for name in (*CELL_FILES, "config.yaml"):
             if (there / name).exists():
                 shutil.copyfile(there / name, target / name)
-        info = _read(there / "cell.json")
+        info = read_json(there / "cell.json")
         info["adopted_from"] = f"{source.name}/{groups[c.group]}/{c.scenario}/seed{c.seed}"
         (target / "cell.json").write_text(json.dumps(info, indent=2) + "\n")  # last: the cell is done now
         ref = source / "reference" / c.scenario / "metrics.json"
@@ -411,7 +404,7 @@ def load_ledger(ledger: str | Path, cfg: DictConfig) -> BenchmarkData:
     """Every cell ``cfg`` plans, read from the ledger alone (a cell not in it is pending), and its
     reference rows. The newest code is the newest of every cell of the ledger (``provenance``)."""
     ledger = Path(ledger)
-    codes = [_read(p).get("code") for p in sorted(ledger.glob("*/*/seed*/cell.json"))]
+    codes = [read_json(p).get("code") for p in sorted(ledger.glob("*/*/seed*/cell.json"))]
     return benchmark_data(
         cfg, ledger, lambda g, sc, s: ledger_cell(ledger, g, sc, s), ledger / "reference", codes
     )
