@@ -167,4 +167,5 @@ BEFORE_IT_EXISTED: dict[str, Any] = {
     },
     "harvest": {"store": "labelled"},  # 9798913
     "eval": {"video": False, "video_fps": 20},  # filming off: no metric reads it
+    "precision": "fp32",  # every update ran in fp32 before bf16 autocast was a choice
 }

@@ -16,7 +16,10 @@ learning rate and its own period, e.g. a delayed actor). The :class:`Learner` ru
 - priorities written back to the replay buffer from a step's ``td_error`` when it asks;
 - every ``loss_*`` key (and scalar diagnostic) logged as ``<step>/<key>``, accumulated as tensors
   and read back once per round (no host synchronisation per update);
-- a ``state_dict`` of every loss module (parameters and targets), optimiser and counter.
+- a ``state_dict`` of every loss module (parameters and targets), optimiser and counter;
+- ``precision="bf16"``: each loss forward under ``torch.autocast(dtype=torch.bfloat16)`` (the
+  matrix products in bf16, on CPUs with AVX-512 BF16 or AMX and on GPUs), with fp32 parameters,
+  gradients and optimiser state (docs/performance.md, "bf16").
 
 Example:
     >>> import torch
@@ -46,7 +49,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
-__all__ = ["Learner", "Objective", "UpdateStep", "mean_logs", "params", "soft_update_", "target_pairs"]
+__all__ = ["PRECISIONS", "Learner", "Objective", "UpdateStep", "mean_logs", "params", "soft_update_", "target_pairs"]
 
 
 def params(loss: LossModule, network: str) -> list[nn.Parameter]:
@@ -140,6 +143,8 @@ class UpdateStep:
 FUSED_ADAM_DEVICES = ("cpu", "cuda")
 #: ``torch.compile`` modes a learner takes; "reduce-overhead" replays CUDA graphs on a GPU
 COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+#: the precisions of a loss forward: fp32, or bf16 autocast over fp32 master weights
+PRECISIONS = ("fp32", "bf16")
 
 
 def make_adam(params: Sequence[torch.Tensor], lr: float) -> torch.optim.Adam:
@@ -174,6 +179,8 @@ class Learner:
             AOTAutograd); the same losses and parameters as eager.
         compile_mode: ``torch.compile``'s mode, one of :data:`COMPILE_MODES`
             ("reduce-overhead": CUDA graphs on a GPU; on CPU the same as "default").
+        precision: one of :data:`PRECISIONS`: "bf16" runs each loss forward under bf16 autocast
+            (on the device of the step's loss module); parameters and Adam stay fp32.
     """
 
     def __init__(
@@ -185,9 +192,12 @@ class Learner:
         lr_scale: float = 1.0,
         compile: bool = False,
         compile_mode: str = "default",
+        precision: str = "fp32",
     ) -> None:
         if compile_mode not in COMPILE_MODES:
             raise ValueError(f"compile_mode {compile_mode!r} is not allowed: use one of {COMPILE_MODES}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision {precision!r} is not allowed: use one of {PRECISIONS}")
         names = [s.name for s in steps]
         if len(set(names)) != len(names):
             raise ValueError(f"update step names must be unique, got {names}")
@@ -222,6 +232,9 @@ class Learner:
                 for name in opts:
                     self._targets[name].append((loss, net))
         self.updates = 0
+        self.precision = precision
+        #: autocast device of each step (its loss module's first parameter's), for precision="bf16"
+        self._device = {s.name: next(s.loss.parameters()).device.type for s in self.steps}
         #: each step's forward: the loss module itself, or ``torch.compile`` of it (same parameters)
         self.compiled = bool(compile)
         if compile:  # several objectives back-propagate one forward (retain_graph): no donated buffers
@@ -252,8 +265,12 @@ class Learner:
                 batches[step.batch] = sources[step.batch]()
             batch = batches[step.batch]
             due = [(n, o) for n, o in step.objectives.items() if step.calls % o.every == 0]
-            with torch.set_grad_enabled(torch.is_grad_enabled() and bool(due)):  # nothing to step:
-                out = self._forward[step.name](batch)  # no graph (a TD-error-only step, critic_td)
+            bf16 = self.precision == "bf16"
+            with (
+                torch.set_grad_enabled(torch.is_grad_enabled() and bool(due)),  # nothing to step: no
+                torch.autocast(self._device[step.name], dtype=torch.bfloat16, enabled=bf16),  # graph
+            ):
+                out = self._forward[step.name](batch)  # (a TD-error-only step, critic_td)
             loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
             grads = []
             for i, (name, obj) in enumerate(due):  # every gradient first: the losses of one forward

@@ -38,7 +38,15 @@ from sdamarl.benchmark.ledger import (
     neutral,
     publish,
 )
-from sdamarl.benchmark.provenance import code_version, is_older, newest, platform_info, resumed_on
+from sdamarl.benchmark.provenance import (
+    code_version,
+    is_older,
+    lock_hash,
+    lock_pins,
+    newest,
+    platform_info,
+    resumed_on,
+)
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
 from tests.recipe_runs import ROOT, load_recipe
 
@@ -341,6 +349,30 @@ def test_platform_info_names_the_builds_and_the_cpu_without_the_host():
     assert info["torch"] == torch.__version__ and info["torchrl"] == torchrl.__version__
     assert info["tensordict"] == tensordict.__version__ and info["python"] == platform.python_version()
     assert info["cpu"] and socket.gethostname() not in info.values()
+
+
+def test_platform_info_records_the_lock_and_whether_its_builds_are_installed(tmp_path):
+    import hashlib
+
+    import torch
+    import torchrl
+
+    assert "lock" not in platform_info() and platform_info(tmp_path)["lock"] is None  # no lock file
+    assert platform_info(tmp_path)["lock_installed"] is None
+    tensordict_version = platform_info()["tensordict"]
+    text = (
+        f"torch=={torch.__version__.split('+')[0]} \\\n    --hash=sha256:00\n"
+        f"torchrl=={torchrl.__version__}\n    # via sdamarl\ntensordict=={tensordict_version}\n"
+        'numpy==2.0.0 ; python_version >= "3.10"\n'
+    )
+    (tmp_path / "requirements.lock").write_text(text)
+    assert lock_pins(tmp_path)["numpy"] == "2.0.0" and lock_pins(tmp_path)["torchrl"] == torchrl.__version__
+    info = platform_info(tmp_path)
+    assert info["lock"] == hashlib.sha256(text.encode()).hexdigest()[:12] == lock_hash(tmp_path)
+    assert info["lock_installed"] is True
+    (tmp_path / "requirements.lock").write_text(text.replace(f"torchrl=={torchrl.__version__}", "torchrl==0.0.1"))
+    assert platform_info(tmp_path)["lock_installed"] is False  # another torchrl than the lock pins
+    assert platform_info(tmp_path)["lock"] != info["lock"]
 
 
 def test_publish_of_cells_without_a_commit_needs_one(tmp_path):

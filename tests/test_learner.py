@@ -46,3 +46,33 @@ def test_a_step_without_due_objectives_runs_its_loss_without_a_graph_and_writes_
     # optimiser step): without a graph the values are the same
     assert len(written) == 2 and written[0].shape == (6,) and torch.equal(written[0], written[1])
     assert any(not torch.equal(b, p) for b, p in zip(before, critic.params, strict=True))
+
+
+def _critic_learner(precision: str) -> tuple[Learner, TwinQLoss]:
+    torch.manual_seed(0)
+    loss = TwinQLoss(make_critic(2, 4, hidden=8, num_q=1), actor_network=make_ddpg_actor(2, 4, hidden=8))
+    step = UpdateStep("critic", loss, {"critic": Objective(params(loss, "qvalue_network"), lr=1e-3)})
+    return Learner([step], tau=0.01, precision=precision), loss
+
+
+def test_bf16_precision_runs_the_forward_in_bf16_over_fp32_weights_and_adam():
+    fp32, loss32 = _critic_learner("fp32")
+    bf16, loss16 = _critic_learner("bf16")
+    log32, log16 = fp32.update({"replay": _batch}), bf16.update({"replay": _batch})
+    # the same update up to bf16 rounding (8 bits of mantissa), not the same bits: the flag acts
+    assert torch.allclose(log16["critic/loss_qvalue"], log32["critic/loss_qvalue"], rtol=5e-2)
+    assert not torch.equal(log16["critic/loss_qvalue"], log32["critic/loss_qvalue"])
+    for p in params(loss16, "qvalue_network"):  # master weights and Adam's moments stay fp32
+        assert p.dtype == torch.float32
+        assert bf16.optimisers["critic"].state[p]["exp_avg"].dtype == torch.float32
+    moved = [
+        (a - b).abs().max() for a, b in zip(params(loss16, "qvalue_network"), params(loss32, "qvalue_network"))
+    ]
+    assert max(moved) < 1e-2  # one Adam step of lr 1e-3 from the same start either way
+
+
+def test_an_unknown_precision_is_refused_with_the_allowed_ones():
+    import pytest
+
+    with pytest.raises(ValueError, match=r"precision 'fp16' is not allowed.*'fp32', 'bf16'"):
+        _critic_learner("fp16")

@@ -215,6 +215,7 @@ class Algorithm:
             lr_scale=float(a.get("lr_scale", 1.0)),
             compile=bool(self.cfg.get("compile", False)),
             compile_mode=str(self.cfg.get("compile_mode", "default")),
+            precision=str(self.cfg.get("precision", "fp32")),
         )
 
     # -------------------------------------------------------------- checkpoint

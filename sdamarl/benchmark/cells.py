@@ -160,7 +160,7 @@ def run_cell(cell: Cell, root: str | Path, cfg: DictConfig | dict) -> dict[str, 
         "resumed": resume,
         "command": command,
         "code": version,
-        "platform": platform_info(),  # the same code repeats a run only on the same platform
+        "platform": platform_info(REPO),  # the same code repeats a run only on the same platform
         "host": socket.gethostname(),
         "finished": _dt.datetime.now().isoformat(timespec="seconds"),
     }

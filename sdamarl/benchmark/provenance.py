@@ -15,8 +15,10 @@ when its training process starts:
   fingerprint then does not say exactly what ran); ``None`` where unknown (a commit given by hand).
 - ``earlier``: the commits of earlier pieces of a cell resumed on other code (absent otherwise).
 
-Beside ``code``, ``cell.json`` records :func:`platform_info`: the CPU model and the Python and
-library builds. The same code and seed repeat a cell bit for bit on one machine, not across
+Beside ``code``, ``cell.json`` records :func:`platform_info`: the CPU model, the Python and
+library builds, and the lock (``requirements.lock``, the exact versions runs install): its hash
+(``lock``) and whether the installed torch, torchrl and tensordict are the ones it pins
+(``lock_installed``). The same code and seed repeat a cell bit for bit on one machine, not across
 machines (docs/benchmark.md, "The code a cell ran on"): this says whether two cells could.
 
 **Older code.** Among a set of cells (a preset's ledger), the newest code is that of the cell whose
@@ -36,10 +38,24 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CODE_PATHS", "code_version", "is_older", "newest", "platform_info", "resumed_on"]
+__all__ = [
+    "CODE_PATHS",
+    "LOCK_FILE",
+    "code_version",
+    "is_older",
+    "lock_hash",
+    "lock_pins",
+    "newest",
+    "platform_info",
+    "resumed_on",
+]
 
 #: the folders whose content decides a cell's numbers (their git trees make the fingerprint)
 CODE_PATHS = ("sdamarl", "envs", "recipes")
+#: the exact versions every run, CI and the benchmark install (made by uv from pyproject.toml)
+LOCK_FILE = "requirements.lock"
+#: the builds that decide a cell's floating-point results, checked against the lock's pins
+LOCKED_BUILDS = ("torch", "torchrl", "tensordict")
 
 
 def _git(repo: Path, *args: str) -> str | None:
@@ -85,15 +101,37 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def platform_info() -> dict[str, str]:
+def lock_hash(repo: str | Path) -> str | None:
+    """The first 12 hex digits of the SHA-256 of ``repo``'s :data:`LOCK_FILE`; None without one."""
+    path = Path(repo) / LOCK_FILE
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12] if path.is_file() else None
+
+
+def lock_pins(repo: str | Path) -> dict[str, str]:
+    """``{package: version}`` of every ``name==version`` line of ``repo``'s :data:`LOCK_FILE`."""
+    path = Path(repo) / LOCK_FILE
+    if not path.is_file():
+        return {}
+    pins = {}
+    for line in path.read_text().splitlines():
+        head = line.split("\\")[0].split(";")[0].strip()
+        if "==" in head and not head.startswith("#"):
+            name, version = head.split("==", 1)
+            pins[name.strip().lower().replace("_", "-")] = version.strip()
+    return pins
+
+
+def platform_info(repo: str | Path | None = None) -> dict[str, Any]:
     """What besides the code decides a cell's floating-point results: ``cpu`` (model name),
     ``machine`` (architecture), ``python``, ``torch``, ``torchrl``, ``tensordict`` (versions, the
-    build's tag included). No host name or path: it goes into the committed ledger."""
+    build's tag included); with ``repo``, also ``lock`` (:func:`lock_hash`) and
+    ``lock_installed`` (whether each of :data:`LOCKED_BUILDS` is the version the lock pins; None
+    without a lock). No host name or path: it goes into the committed ledger."""
     import tensordict
     import torch
     import torchrl
 
-    return {
+    info: dict[str, Any] = {
         "cpu": _cpu_model(),
         "machine": platform.machine(),
         "python": platform.python_version(),
@@ -101,6 +139,13 @@ def platform_info() -> dict[str, str]:
         "torchrl": str(torchrl.__version__),
         "tensordict": str(tensordict.__version__),
     }
+    if repo is not None:
+        pins = lock_pins(repo)
+        info["lock"] = lock_hash(repo)
+        info["lock_installed"] = (
+            all(info[name].split("+")[0] == pins.get(name) for name in LOCKED_BUILDS) if pins else None
+        )
+    return info
 
 
 def resumed_on(previous: Mapping[str, Any] | None, current: dict[str, Any] | None) -> dict[str, Any] | None:
