@@ -14,7 +14,7 @@ study_scenarios:
   diffusion_steps: []
   ablation: []
 studies:
-  main: [matd3, sdamarl, matd3_bf16, sdamarl_bf16]
+  main: [matd3, matd3_bf16, sdamarl, sdamarl_bf16]   # each fp32 cell beside its bf16 twin
   diffusion_steps: []
   ablation: []
 groups:
