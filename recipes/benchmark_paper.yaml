@@ -4,8 +4,11 @@
 # updates per cell), not Table 1's one update per 400 frames (4 000 updates: preset=paper_literal,
 # which did not learn). The ratio is PROVISIONAL until the update-ratio measurement of issue 19 is
 # in docs/benchmark.md. SDA-MARL cells take its own preset=paper (recipes/sdamarl_paper.yaml: Table
-# 1's diffusion model sizes) at this ratio. For a GPU machine or a Ray cluster (runner=ray
-# runner.address=...).
+# 1's diffusion model sizes and its literal reading item by item) at this ratio. Every cell also
+# takes the paper's world as printed (eq_col's printed form, eq1's exact sonar) and its uniform
+# replay (Alg. 3 line 2: the paper never mentions prioritised replay), and the off-policy baselines
+# MADDPG's per-agent critics (network.share_critic=false; MAPPO and MA-A3C keep their shared value
+# network). For a GPU machine or a Ray cluster (runner=ray runner.address=...).
 preset: paper
 scenarios: [2v1, 4v2, 6v2, 8v3]
 study_scenarios:
@@ -28,13 +31,17 @@ overrides:
   - algo.updates_per_step=32
   - replay.capacity=1000000
   - explore.anneal_frames=1200000
+  - replay.alpha=0.0                      # Alg. 3 line 2: uniform draws
+  - env.reward.collision_form=printed     # eq_col as printed
+  - env.sonar.measurement_noise=false     # eq1: detection only, contacts seen exactly
+  - env.sonar.fluctuation_db=0.0          # eq1: no scintillation
 algorithm_overrides:
   sdamarl: [preset=paper]
-  maddpg: [collector.frames_per_batch=4000]  # 10 decisions of the 400 worlds per batch
-  matd3: [collector.frames_per_batch=4000]
-  masac: [collector.frames_per_batch=4000]
-  maac: [collector.frames_per_batch=4000]
-  dsbm: [collector.frames_per_batch=4000]
+  maddpg: [collector.frames_per_batch=4000, network.share_critic=false]  # 10 decisions of the 400 worlds per batch
+  matd3: [collector.frames_per_batch=4000, network.share_critic=false]
+  masac: [collector.frames_per_batch=4000, network.share_critic=false]
+  maac: [collector.frames_per_batch=4000, network.share_critic=false]
+  dsbm: [collector.frames_per_batch=4000, network.share_critic=false]
   mappo: [collector.frames_per_batch=4000]
   ma_a3c: [collector.num_envs=64]  # worlds per worker: its 320-frame fragments
 runner:

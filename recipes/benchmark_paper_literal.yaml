@@ -6,8 +6,13 @@
 preset: paper_literal
 algorithm_overrides:     # after the shared overrides: Table 1's ratio wins over preset=paper's
   sdamarl: [preset=paper, algo.update_interval=400, algo.updates_per_step=1]
-  maddpg: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  matd3: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  masac: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  maac: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
-  dsbm: [collector.frames_per_batch=4000, algo.update_interval=400, algo.updates_per_step=1]
+  maddpg: [collector.frames_per_batch=4000, network.share_critic=false, algo.update_interval=400,
+           algo.updates_per_step=1]
+  matd3: [collector.frames_per_batch=4000, network.share_critic=false, algo.update_interval=400,
+          algo.updates_per_step=1]
+  masac: [collector.frames_per_batch=4000, network.share_critic=false, algo.update_interval=400,
+          algo.updates_per_step=1]
+  maac: [collector.frames_per_batch=4000, network.share_critic=false, algo.update_interval=400,
+         algo.updates_per_step=1]
+  dsbm: [collector.frames_per_batch=4000, network.share_critic=false, algo.update_interval=400,
+         algo.updates_per_step=1]

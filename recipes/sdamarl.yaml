@@ -29,6 +29,8 @@ algo:
   bc_ratio_batch: 256    # rows of that measurement, drawn from the replay as the normal agents' batches are
   bc_filter: false       # Q-filter (Nair et al. 2018): clone only where Q(s, a_target) > Q(s, pi(s))
   eta: 1.0               # η of eq23 (Q term of the diffusion actor)
+  normalize_q: true      # eq26's -E[Q_i] divided by the detached E|Q_other| (Diffusion-QL's scale; false:
+                         #   eq26 as printed, preset=paper)
   diffusion_steps: 5     # T
   schedule: vp           # vp | linear | cosine
   grad_steps: 1          # truncated BPTT through the last k reverse steps (null = all)
@@ -40,15 +42,18 @@ algo:
   ema_decay: 0.995
   ema_interval: 5        # I_ema: updates between EMA steps
   ema_start: 200         # hard-copy the EMA net until this many diffusion updates; BC starts then
+                         #   (0: no hard copy, EMA and BC from the first update, as printed; preset=paper)
   ema_horizon: null      # EMA time constant in diffusion updates (decay exp(-ema_interval / H)); null: ema_decay
   critic_batch: replay   # the normal agents' critic learns from: replay (both sources, the actors' batch;
                          #   Alg. 3 line 16) | interaction (source 0 only: the labelled rows reach the
                          #   actors and their BC term, not the critic's TD loss; beyond the paper, a probe)
   actor_batch_priorities: false  # with critic_batch=interaction: the critic's TD errors on the actors' batch
                          #   set its priorities too (else source 1's stay at the maximum and fill the batch)
-  diffusion_batch: null   # the diffusion agents learn from: null (Alg. 3 line 17: harvested, source 1, with
-                         #   supervision; the replay without) | harvested | mixed (the replay, both sources,
-                         #   while the labels still choose source 1 for the BC rows; beyond the paper)
+  diffusion_batch: null   # the diffusion agents learn from: null (harvested with supervision, the replay
+                         #   without) | harvested (a full source-1 batch of their own) | replay_harvested
+                         #   (Alg. 3 line 17 as printed: the source-1 rows of the normal agents' batch B;
+                         #   preset=paper) | mixed (the replay, both sources, while the labels still choose
+                         #   source 1 for the BC rows; beyond the paper)
   diffusion_priorities: false  # also update priorities from the diffusion critic's TD errors
   actor_loss: bc_regularised        # any name registered with sdamarl.algorithms.register_loss
   critic_loss: twin_q
@@ -63,12 +68,16 @@ harvest:                 # Algorithm 2 (algo.harvest=diffusion): the EMA diffusi
   store: labelled        # labelled: the harvested steps as source 1, the rest dropped (Alg. 2) | all:
                          #   every step also as source 0 (beyond the paper: the critic's data unselected)
   sigma: 0.1             # exploration noise N(0, sigma) on the diffusion actions (Alg. 2 line 6)
+  policy: ema            # the diffusion policy that acts: ema (its EMA copy) | online (pi_theta, Alg. 2
+                         #   line 6 as printed; preset=paper)
   sampler: ddpm          # ddpm | ddim: how the acting diffusion policy samples
   steps: null            # reverse steps (null = T)
 labels:                  # Algorithm 1 (eq30-eq34b) and the harvest rule of Algorithm 2
   eps_min: 2.0           # m
   theta_threshold_deg: 30.0
   min_ratio: 0.3333333333333333
+  at_least_one: true     # harvest needs max(1, floor(N min_ratio)) valid agents; false: floor(N/3) as printed
+                         #   (Alg. 2 line 10; 0 on 2v1, so every harvest step is stored; preset=paper)
   drift_correction: true # eq31/eq32 on the displacement through the water (net of the current's drift)
   hold: false            # beyond the paper: a step within hold_threshold of the target before and after
                          #   is valid too (Algorithm 1 alone never labels holding station)

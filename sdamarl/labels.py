@@ -11,7 +11,8 @@ Choices the paper leaves open (see ``docs/replay_and_labels.md``):
   target before the step (what the agent could aim at when it acted).
 * The boundary ``||Δp|| == eps_min`` gives label 0 (eq31 asks for ``>``).
 * Zero-length vectors (no move, or an agent sitting on its target) give ``aligned = 0``, never NaN.
-* Harvest threshold: ``max(1, floor(N * min_ratio))`` valid agents, so N < 3 still needs one.
+* Harvest threshold: ``max(1, floor(N * min_ratio))`` valid agents, so N < 3 still needs one
+  (``at_least_one=False``: the printed ``floor(N * min_ratio)``, 0 for N < 3).
 * Ocean current (our reading, ``drift_correction``): eq31 and the direction of eq32/eq34a use the
   displacement through the water, ``Δp − c·Δt`` (``c`` the current at the agent held over the
   decision, ``Δt`` the decision period), so a drifting agent with zero thrust is not "moving";
@@ -241,29 +242,36 @@ def labels_from_tensordict(
     )
 
 
-def harvest_threshold(n_agents: int, min_ratio: float = 1.0 / 3.0) -> int:
-    """Valid agents needed to harvest a step: ``max(1, floor(N * min_ratio))`` (Alg. 2)."""
+def harvest_threshold(n_agents: int, min_ratio: float = 1.0 / 3.0, at_least_one: bool = True) -> int:
+    """Valid agents needed to harvest a step (Alg. 2 line 10): ``max(1, floor(N * min_ratio))``, or
+    with ``at_least_one=False`` the printed ``floor(N * min_ratio)``, which is 0 for N < 3 (every
+    step of a 2-AUV team is harvested, valid or not)."""
     _check_ratio(min_ratio)
+    _check_flag("at_least_one", at_least_one)
     if n_agents < 1:
         raise ValueError(f"n_agents must be >= 1, got {n_agents}")
     # the tiny slack keeps e.g. 6 * (1/3) from flooring to 1 on rounding error
-    return max(1, math.floor(n_agents * min_ratio + 1e-9))
+    printed = math.floor(n_agents * min_ratio + 1e-9)
+    return max(1, printed) if at_least_one else printed
 
 
-def harvest_mask(labels: torch.Tensor, min_ratio: float = 1.0 / 3.0) -> torch.Tensor:
+def harvest_mask(
+    labels: torch.Tensor, min_ratio: float = 1.0 / 3.0, at_least_one: bool = True
+) -> torch.Tensor:
     """Alg. 2 line 10: a step is harvested when enough of its N agents are valid.
 
     Args:
         labels: bool ``[..., N]`` from :func:`quality_labels`.
-        min_ratio: minimum share of valid agents (paper: 1/3); at least one agent is required,
-            so for N < 3 (where ``floor(N/3) = 0``) not every step is harvested.
+        min_ratio: minimum share of valid agents (paper: 1/3).
+        at_least_one: require one valid agent even where ``floor(N * min_ratio) = 0`` (N < 3);
+            ``False`` is the printed rule (:func:`harvest_threshold`).
 
     Returns:
         bool tensor ``[...]``.
     """
     if labels.ndim < 1:
         raise ValueError("labels must have shape [..., N], got a scalar")
-    k = harvest_threshold(labels.shape[-1], min_ratio)
+    k = harvest_threshold(labels.shape[-1], min_ratio, at_least_one)
     return labels.to(torch.long).sum(-1) >= k
 
 
@@ -278,6 +286,7 @@ class QualityLabeller:
     ``decision_period`` seconds (pass ``env.cfg.decision_period``); a current of up to ~0.5 m/s
     drifts an AUV 4 m per 8 s decision, more than ``eps_min``.
 
+    ``at_least_one=False`` harvests with the printed threshold ``floor(N/3)`` (0 on 2v1: every step).
     ``hold=True`` (beyond the paper, default off) also labels valid an agent-step that starts and
     ends within ``hold_threshold`` (0.08) of the ring radius of its target (pass
     ``env.cfg.ring_radius``), so source 1 also shows holding station, not only approaching.
@@ -287,6 +296,7 @@ class QualityLabeller:
     theta_threshold: float = math.pi / 6
     min_ratio: float = 1.0 / 3.0
     drift_correction: bool = True
+    at_least_one: bool = True
     decision_period: float = DEFAULT_DECISION_PERIOD
     hold: bool = False
     hold_threshold: float = DEFAULT_HOLD_THRESHOLD
@@ -296,6 +306,7 @@ class QualityLabeller:
         _check_params(self.eps_min, self.theta_threshold)
         _check_ratio(self.min_ratio)
         _check_flag("drift_correction", self.drift_correction)
+        _check_flag("at_least_one", self.at_least_one)
         _check_period(self.decision_period)
         _check_flag("hold", self.hold)
         _check_positive("hold_threshold", self.hold_threshold, "a fraction of the ring radius, e.g. 0.08")
@@ -314,7 +325,7 @@ class QualityLabeller:
             hold_threshold=self.hold_threshold,
             ring_radius=self.ring_radius,
         )
-        harvest = harvest_mask(labels, self.min_ratio)
+        harvest = harvest_mask(labels, self.min_ratio, self.at_least_one)
         td.set(LABEL_KEY, labels)
         td.set(HARVEST_KEY, harvest)
         return labels, harvest

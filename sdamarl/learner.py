@@ -49,7 +49,16 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
-__all__ = ["PRECISIONS", "Learner", "Objective", "UpdateStep", "mean_logs", "params", "soft_update_", "target_pairs"]
+__all__ = [
+    "PRECISIONS",
+    "Learner",
+    "Objective",
+    "UpdateStep",
+    "mean_logs",
+    "params",
+    "soft_update_",
+    "target_pairs",
+]
 
 
 def params(loss: LossModule, network: str) -> list[nn.Parameter]:
@@ -125,6 +134,8 @@ class UpdateStep:
         batch: which batch source it reads (a key of the sources passed to :meth:`Learner.update`).
         every: runs on updates where ``update % every == 0``.
         ready: optional ``() -> bool``; the step is skipped while it is False (no batch yet).
+        rows: optional ``(batch) -> batch``: the rows of the shared batch this step learns from
+            (Alg. 3 line 17: the source-1 rows of B); the step is skipped when none are left.
         priorities: write the batch's ``td_error`` back to the buffer (through ``on_priorities``).
         after: optional hook ``(step_output) -> None`` run after its optimisers stepped (EMA...).
     """
@@ -135,6 +146,7 @@ class UpdateStep:
     batch: str = "replay"
     every: int = 1
     ready: Callable[[], bool] | None = None
+    rows: Callable[[TensorDictBase], TensorDictBase] | None = None
     priorities: bool = False
     after: Callable[[TensorDictBase], None] | None = None
     calls: int = field(default=0, init=False)
@@ -264,6 +276,10 @@ class Learner:
             if step.batch not in batches:
                 batches[step.batch] = sources[step.batch]()
             batch = batches[step.batch]
+            if step.rows is not None:
+                batch = step.rows(batch)
+                if batch.batch_size[0] == 0:
+                    continue
             due = [(n, o) for n, o in step.objectives.items() if step.calls % o.every == 0]
             bf16 = self.precision == "bf16"
             with (

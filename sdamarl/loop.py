@@ -53,7 +53,11 @@ RESUME_KEYS = (
     "checkpoint.interval",
     "threads",
 )
-COMMON_CHOICES = {"env.scenario": tuple(SCENARIOS), "logger.backend": LOGGER_BACKENDS, "precision": PRECISIONS}
+COMMON_CHOICES = {
+    "env.scenario": tuple(SCENARIOS),
+    "logger.backend": LOGGER_BACKENDS,
+    "precision": PRECISIONS,
+}
 
 
 def algorithm_of(spec: str | Path | type[Algorithm]) -> type[Algorithm]:

@@ -370,7 +370,9 @@ def test_platform_info_records_the_lock_and_whether_its_builds_are_installed(tmp
     info = platform_info(tmp_path)
     assert info["lock"] == hashlib.sha256(text.encode()).hexdigest()[:12] == lock_hash(tmp_path)
     assert info["lock_installed"] is True
-    (tmp_path / "requirements.lock").write_text(text.replace(f"torchrl=={torchrl.__version__}", "torchrl==0.0.1"))
+    (tmp_path / "requirements.lock").write_text(
+        text.replace(f"torchrl=={torchrl.__version__}", "torchrl==0.0.1")
+    )
     assert platform_info(tmp_path)["lock_installed"] is False  # another torchrl than the lock pins
     assert platform_info(tmp_path)["lock"] != info["lock"]
 

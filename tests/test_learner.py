@@ -66,7 +66,8 @@ def test_bf16_precision_runs_the_forward_in_bf16_over_fp32_weights_and_adam():
         assert p.dtype == torch.float32
         assert bf16.optimisers["critic"].state[p]["exp_avg"].dtype == torch.float32
     moved = [
-        (a - b).abs().max() for a, b in zip(params(loss16, "qvalue_network"), params(loss32, "qvalue_network"))
+        (a - b).abs().max()
+        for a, b in zip(params(loss16, "qvalue_network"), params(loss32, "qvalue_network"))
     ]
     assert max(moved) < 1e-2  # one Adam step of lr 1e-3 from the same start either way
 

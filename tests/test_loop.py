@@ -144,27 +144,6 @@ def test_config_errors_name_the_key(tmp_path, arg, needle):
         assert any(w in str(err.value) for w in ("allowed", "multiple", "is not"))
 
 
-def test_paper_preset_loads():
-    cfg = sdamarl_recipe.configure(["preset=paper"])
-    assert cfg.algo.lr == 1e-3 and cfg.algo.gamma == 0.95 and cfg.algo.tau == 1e-2
-    assert cfg.algo.batch_size == 256 and cfg.replay.capacity == 1_000_000
-    assert cfg.algo.update_interval == 400 and cfg.algo.min_buffer == 4000
-    assert cfg.network.actor_hidden == 256
-    assert cfg.collector.total_frames == 4000 * 400
-    # Step 2 / Table 1: ancestral DDPM over all T steps for the eq29 candidates, the BC target and
-    # the harvest rollouts; the diffusion agents update with every update (I_update)
-    assert cfg.algo.candidate_sampler == "ddpm" and cfg.algo.candidate_steps is None
-    assert cfg.algo.bc_sampler == "ddpm" and cfg.algo.bc_steps is None
-    assert cfg.harvest.sampler == "ddpm" and cfg.harvest.steps is None
-    assert cfg.algo.diffusion_interval == 1 and cfg.algo.grad_steps is None
-    assert cfg.algo.base == "maddpg" and cfg.algo.harvest == "diffusion" and cfg.replay.alpha > 0
-    # the paper's reading of the normal agents and the BC target (the defaults follow the diagnosis)
-    assert cfg.algo.bc_target == "diffusion" and cfg.algo.bc_ratio is None  # eq30's fixed λ
-    default = sdamarl_recipe.configure(["seed=0"])
-    assert default.algo.base == "twin" and default.algo.bc_target == "stored"
-    assert default.algo.bc_ratio == 0.33 and default.diagnostics.interval > 0  # the rule measures there
-
-
 def test_collector_state_dict_resumes_mid_episode():
     def build():
         torch.manual_seed(0)

@@ -255,8 +255,11 @@ def test_diffusion_batch_harvested_needs_supervision():
     cfg = _cfg("algo.supervised=false", "algo.diffusion_batch=harvested")
     with pytest.raises(ValueError, match=r"'algo.diffusion_batch': 'harvested' with algo.supervised=false"):
         SDAMARL(cfg, env)
+    cfg = _cfg("algo.supervised=false", "algo.diffusion_batch=replay_harvested")
+    with pytest.raises(ValueError, match=r"'replay_harvested' with algo.supervised=false"):
+        SDAMARL(cfg, env)  # no harvest: B holds no source-1 rows
     cfg = _cfg("algo.diffusion_batch=fresh")
-    allowed = r"allowed: \[None, 'harvested', 'mixed'\]"
+    allowed = r"allowed: \[None, 'harvested', 'replay_harvested', 'mixed'\]"
     with pytest.raises(ValueError, match=r"'algo.diffusion_batch': 'fresh'; " + allowed):
         SDAMARL(cfg, env)
 

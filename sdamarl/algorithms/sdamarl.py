@@ -68,15 +68,18 @@ from sdamarl.losses import (
     TwinQLoss,
 )
 from sdamarl.networks import ACTION_KEY, OBS_KEY, critic_view
-from sdamarl.replay import SourceTaggedReplayBuffer
+from sdamarl.replay import SOURCE_HARVESTED, SOURCE_KEY, SourceTaggedReplayBuffer
 
 __all__ = [
     "BASES",
+    "DIFFUSION_BATCHES",
     "HARVEST_MODES",
+    "HARVEST_POLICIES",
     "HARVEST_STORES",
     "SDAMARL",
     "base_settings",
     "check_loss_names",
+    "harvested_rows",
     "make_harvest_policy",
     "make_labeller",
     "store_harvest",
@@ -101,11 +104,24 @@ CRITIC_BATCHES = ("replay", "interaction")
 HARVEST_STORES = ("labelled", "all")
 
 #: ``algo.diffusion_batch``: what the diffusion agents (policy and critics) learn from. ``null``: the
-#: paper's pairing, ``harvested`` (source 1, Alg. 3 line 17) with supervision and ``mixed`` (the
-#: replay, both sources) without; ``mixed`` with supervision decouples the two: the diffusion agents
-#: learn from every transition while the labels still choose source 1, the normal agents' BC rows
-#: (beyond the paper, docs/sdamarl_diagnosis.md). ``harvested`` needs ``algo.supervised=true``.
-DIFFUSION_BATCHES = (None, "harvested", "mixed")
+#: default pairing, ``harvested`` (a full batch of source 1 of its own) with supervision and ``mixed``
+#: (the replay, both sources) without; ``replay_harvested``: Alg. 3 line 17 read literally, the
+#: source-1 rows of the normal agents' batch B (the step skipped when B holds none; a batch of varying
+#: size, so ``compile=true`` recompiles); ``mixed`` with supervision decouples the two: the diffusion
+#: agents learn from every transition while the labels still choose source 1, the normal agents' BC
+#: rows (beyond the paper, docs/sdamarl_diagnosis.md). ``harvested`` and ``replay_harvested`` need
+#: ``algo.supervised=true``.
+DIFFUSION_BATCHES = (None, "harvested", "replay_harvested", "mixed")
+#: ``harvest.policy``: the diffusion policy that acts in the harvest (Algorithm 2): ``ema`` (its EMA
+#: copy, the default) or ``online`` (π_θ itself, Alg. 2 line 6 as printed; ``preset=paper``).
+HARVEST_POLICIES = ("ema", "online")
+
+
+def harvested_rows(batch: TensorDictBase) -> TensorDictBase:
+    """The source-1 (harvested) rows of a replay batch: Alg. 3 line 17's "transitions with source
+    = 1" of B (``algo.diffusion_batch=replay_harvested``); an empty batch when it has none."""
+    tags = batch.get(SOURCE_KEY).reshape(batch.batch_size[0], -1)[:, 0]
+    return batch[tags == SOURCE_HARVESTED]
 
 
 def base_settings(algo: DictConfig) -> dict[str, Any]:
@@ -300,6 +316,7 @@ def make_labeller(
         math.radians(labels.theta_threshold_deg),
         labels.min_ratio,
         drift_correction=bool(labels.get("drift_correction", True)),
+        at_least_one=bool(labels.get("at_least_one", True)),
         decision_period=float(decision_period),
         hold=bool(labels.get("hold", False)),
         hold_threshold=float(labels.get("hold_threshold", 0.08)),
@@ -338,7 +355,13 @@ def _twin_q_critic_loss(algorithm: Any, a: DictConfig) -> LossModule:
 
 @register_loss("diffusion", "diffusion_ql")
 def _diffusion_ql_loss(algorithm: Any, a: DictConfig) -> LossModule:
-    return DiffusionActorLoss(algorithm.policy, algorithm.d_critic, eta=a.eta, grad_steps=a.grad_steps)
+    return DiffusionActorLoss(
+        algorithm.policy,
+        algorithm.d_critic,
+        eta=a.eta,
+        grad_steps=a.grad_steps,
+        normalize_q=bool(a.get("normalize_q", True)),  # eq26: false, plain -E[Q_i]
+    )
 
 
 @register_loss("diffusion_critic", "twin_q_max")
@@ -416,6 +439,7 @@ class SDAMARL(OffPolicyAlgorithm):
         "algo.critic_batch": CRITIC_BATCHES,
         "harvest.store": HARVEST_STORES,
         "algo.diffusion_batch": DIFFUSION_BATCHES,
+        "harvest.policy": HARVEST_POLICIES,
     }
 
     @classmethod
@@ -426,11 +450,16 @@ class SDAMARL(OffPolicyAlgorithm):
         if h is not None and (isinstance(h, bool) or not isinstance(h, int | float) or h <= 0):
             raise ValueError(f"bad value for 'algo.ema_horizon': {h!r}; allowed: null or a number > 0")
         check_bc_ratio(cfg)
-        if cfg.algo.get("diffusion_batch") == "harvested" and not cfg.algo.supervised:
+        d_batch = cfg.algo.get("diffusion_batch")
+        if d_batch in ("harvested", "replay_harvested") and not cfg.algo.supervised:
             raise ValueError(
-                "bad value for 'algo.diffusion_batch': 'harvested' with algo.supervised=false (no "
+                f"bad value for 'algo.diffusion_batch': {d_batch!r} with algo.supervised=false (no "
                 "labels, so no source 1 to learn from); allowed there: null or 'mixed'"
             )
+        for key in ("normalize_q",):
+            v = cfg.algo.get(key, True)
+            if not isinstance(v, bool):
+                raise ValueError(f"bad value for 'algo.{key}': {v!r}; allowed: true or false")
         abp = cfg.algo.get("actor_batch_priorities", False)
         if not isinstance(abp, bool):
             raise ValueError(f"bad value for 'algo.actor_batch_priorities': {abp!r}; allowed: true or false")
@@ -510,8 +539,10 @@ class SDAMARL(OffPolicyAlgorithm):
             self.d_critic_loss = resolve_loss("diffusion_critic", a.diffusion_critic_loss)(self, a)
             d_lr = float(a.diffusion_lr or a.lr)
             d_batch = a.get("diffusion_batch") or ("harvested" if a.supervised else "mixed")
+            rows = d_batch == "replay_harvested"  # Alg. 3 line 17: the source-1 rows of B
             on = {
-                "batch": d_batch,
+                "batch": "replay" if rows else d_batch,
+                "rows": harvested_rows if rows else None,
                 "every": int(a.diffusion_interval),
                 "ready": self._has_harvest if d_batch == "harvested" else None,
             }
@@ -532,13 +563,15 @@ class SDAMARL(OffPolicyAlgorithm):
                 ),
             ]
 
-        # Alg. 2: the EMA diffusion policy + N(0, σ) harvests in worlds of its own
+        # Alg. 2: the EMA diffusion policy (harvest.policy=online: π_θ) + N(0, σ) harvests in
+        # worlds of its own
         h = cfg.harvest
         self.harvesting = self.diffusion and a.harvest == "diffusion"
         self.harvester: ResumableCollector | None = None
         if self.harvesting:
             harvest_env = make_env(cfg.env, h.num_envs, cfg.seed + 1, self.device)
-            policy = make_harvest_policy(self.ema_policy, harvest_env, h.sigma, h.sampler, h.steps)
+            acting = self.policy if h.get("policy", "ema") == "online" else self.ema_policy
+            policy = make_harvest_policy(acting, harvest_env, h.sigma, h.sampler, h.steps)
             self.harvester = ResumableCollector(
                 harvest_env, policy, h.frames_per_batch, cfg.collector.total_frames
             )
