@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import re
@@ -12,12 +13,17 @@ import numpy as np
 import pytest
 
 from sdamarl.benchmark.claims import (
+    ALPHA,
+    _compare,
     c5_threshold,
     evaluate_claims,
     floor_scenarios,
+    judge_family,
     learning_floor,
     overall_verdict,
+    pair_verdict,
     shape_verdict,
+    similar_verdict,
     write_results_md,
 )
 from sdamarl.benchmark.paper_numbers import PAPER_GROUPS, PAPER_SCENARIOS, PAPER_TABLE_INFO, PAPER_TABLES
@@ -25,7 +31,9 @@ from sdamarl.benchmark.records import BenchmarkData, CellRecord, GroupSpec, load
 from sdamarl.benchmark.stats import (
     HIGHER_IS_BETTER,
     bootstrap_ci,
+    exact_p_better,
     frames_to_threshold,
+    holm,
     iqm,
     mean_sd,
     probability_of_improvement,
@@ -157,6 +165,78 @@ def test_mean_sd_and_frames_to_threshold():
     assert frames_to_threshold([], "d", 0.5) == math.inf
     with pytest.raises(ValueError, match="lacks"):
         frames_to_threshold(curve, "accuracy", 0.5)
+
+
+def test_exact_p_better_hand_enumeration():
+    # no ties: the 20 = C(6, 3) ways to split ranks 1..6 into X's three and Y's three; U = X's rank
+    # sum - 6. x=[3,4,5] vs y=[0,1,2] is the one split with U = 9: p = 1/20, the other way 20/20
+    assert exact_p_better([3, 4, 5], [0, 1, 2]) == pytest.approx(1 / 20)
+    assert exact_p_better([0, 1, 2], [3, 4, 5]) == 1.0
+    # x=[1,4,5] vs y=[0,2,3]: ranks 2, 5, 6, sum 13 (U = 7); rank sums >= 13: {4,5,6} 15, {3,5,6} 14,
+    # {2,5,6} 13, {3,4,6} 13 -> 4/20
+    assert exact_p_better([1, 4, 5], [0, 2, 3]) == pytest.approx(4 / 20)
+    # ties: x=[2,3,3] vs y=[1,2,3]; mid-ranks of the pooled 1, 2, 2, 3, 3, 3 are 1, 2.5, 2.5, 5, 5, 5,
+    # X's sum 12.5 (U = 6.5: 2 > 1, 2 = 2, each 3 > 1, 2 and = 3). Splits with X's sum >= 12.5:
+    # {5,5,5} (1 way) and {5,5,2.5} (3 x 2 ways) -> 7/20. The other way, Y's U = 9 - 6.5 = 2.5 is
+    # reached or beaten unless X takes {5,5,5}: 19/20
+    assert exact_p_better([2, 3, 3], [1, 2, 3]) == pytest.approx(7 / 20)
+    assert exact_p_better([1, 2, 3], [2, 3, 3]) == pytest.approx(19 / 20)
+    assert exact_p_better([1, 1, 1], [1, 1, 1]) == 1.0  # every split ties
+    # censored frames, lower is better: negated, the four inf share mid-rank 2.5, -2000 is 5, -1000 6;
+    # X's 13.5 is reached only by {6, 5, one inf}: 4/20
+    p = exact_p_better([1000, 2000, math.inf], [math.inf] * 3, higher_is_better=False)
+    assert p == pytest.approx(4 / 20)
+    assert exact_p_better([5, 6, 7], [1, 2, 3], higher_is_better=False) == 1.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exact_p_better_equals_scipys_exact_permutation_test(seed):
+    """SciPy's exhaustive permutation test of the same statistic (P(X better), ties 1/2) agrees, ties
+    and unequal sizes included; without ties it is also the exact Mann–Whitney test."""
+    from scipy import stats as sps
+
+    rng = np.random.default_rng(seed)
+    x, y = rng.integers(0, 4, 4 + seed % 2).astype(float), rng.integers(0, 4, 3 + seed).astype(float)
+
+    def u(a, b, axis=-1):
+        a, b = np.moveaxis(a, axis, -1), np.moveaxis(b, axis, -1)
+        d = a[..., :, None] - b[..., None, :]
+        return (d > 0).sum(axis=(-2, -1)) + 0.5 * (d == 0).sum(axis=(-2, -1))
+
+    want = sps.permutation_test((x, y), u, permutation_type="independent", alternative="greater",
+                                n_resamples=np.inf, vectorized=True).pvalue  # fmt: skip
+    assert exact_p_better(x, y) == pytest.approx(want)
+    distinct = rng.permutation(12)[: 5 + 4].astype(float)  # no ties
+    mw = sps.mannwhitneyu(distinct[:5], distinct[5:], alternative="greater", method="exact").pvalue
+    assert exact_p_better(distinct[:5], distinct[5:]) == pytest.approx(mw)
+
+
+def test_exact_p_better_bad_input():
+    with pytest.raises(ValueError, match="NaN"):
+        exact_p_better([1.0, math.nan, 2.0], [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="1-D"):
+        exact_p_better([[1.0], [2.0]], [0.0, 1.0])
+    with pytest.raises(ValueError, match="non-empty"):
+        exact_p_better([], [0.0, 1.0])
+    with pytest.raises(ValueError, match=r"12 vs 12 seeds: C\(24, 12\) = 2,704,156 relabellings"):
+        exact_p_better(range(12), range(12))
+    p = exact_p_better(range(10), range(10))  # C(20, 10) = 184,756: under the cap; the same sample
+    assert 0.5 < p <= 1 and p == exact_p_better(range(10), range(10))
+
+
+def test_holm_hand_computed():
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1: 0.02, 0.03, 0.06, 0.04 -> raised to 0.06 (monotone)
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.6, 0.9, 0.01]) == pytest.approx([1.0, 1.0, 0.03])  # 2 x 0.6 capped at 1
+    assert holm([0.02]) == [0.02] and holm([]) == []
+    assert holm([0.01, 0.01]) == pytest.approx([0.02, 0.02])  # equal p-values, either order
+    raw = np.random.default_rng(0).uniform(0, 0.2, 12)
+    adj = np.array(holm(raw))
+    assert (adj >= raw).all() and (adj <= 1).all()
+    assert (np.diff(adj[np.argsort(raw)]) >= 0).all()  # the order of the raw p-values is kept
+    for bad in ([1.2], [-0.1], [math.nan]):
+        with pytest.raises(ValueError, match=r"\[0, 1\]"):
+            holm(bad)
 
 
 def test_higher_is_better_covers_the_metric_keys():
@@ -339,7 +419,7 @@ def _sweep(wall_ms: dict[int, float], frames: dict[int, int]) -> BenchmarkData:
     records = []
     for g, p in groups.items():
         t = p["diffusion_steps"]
-        for seed in range(3):
+        for seed in range(5):  # 5 a side: 3 can never pass the exact test (its smallest p is 1/20)
             curve = _curve(frames[t], wall_per_frame=(wall_ms[t] + 0.1 * seed) * 1e-3)
             records.append(_cell(g, "2v1", seed, _scores(0.5, reward=10.0 + 0.5 * seed), curve))
     # C5's return threshold: halfway from random (-100) to expert (0): -50, crossed where the curve jumps
@@ -378,12 +458,88 @@ def test_c5_similar_and_non_monotonic_speed():
         for r in next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5").evidence
         if r["part"] == "b"
     ]
-    assert b["values"] == ", ".join(["∞ (3 never)"] * 4) and b["verdict"] == "inconclusive"
+    assert b["values"] == ", ".join(["∞ (5 never)"] * 4) and b["verdict"] == "inconclusive"
     # no random reference: no return threshold, part b has no data
     del data.references["2v1"]["random"]
     c5 = next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5")
     assert next(r for r in c5.evidence if r["part"] == "b")["verdict"] == "no data"
     assert any("part b has no data" in n for n in c5.notes)
+
+
+@pytest.mark.parametrize(("n", "bootstrap_alone", "exact_alone"), [(3, 2, 0), (5, 11, 4)])
+def test_false_supported_rate_under_the_null_is_at_most_the_nominal_level(n, bootstrap_alone, exact_alone):
+    """No difference: every split of the ranks 0..2n-1 into X's n and Y's n is equally likely, so the
+    share of the C(2n, n) splits (20 for 3 vs 3, 252 for 5 vs 5) that the verdict calls supported is
+    its false-supported rate. The bootstrap interval alone lies above 0.5 in 2/20 = 10 % and 11/252 =
+    4.4 % of them; the exact test alone (p <= 0.025) in 0/20 (its smallest p is 1/20) and 4/252 (U >= 23
+    of 25: 1 + 1 + 2 splits); the verdict, which needs both, in at most 2.5 %, either way."""
+    supported = refuted = ci_above = exact_below = 0
+    splits = list(itertools.combinations(range(2 * n), n))
+    for xs in splits:
+        ys = [v for v in range(2 * n) if v not in xs]
+        (row,) = judge_family([_compare("2v1", "B", list(xs), ys, True, "tracking_accuracy", REPS, 0)])
+        supported += row["verdict"] == "supported"
+        refuted += row["verdict"] == "refuted"
+        ci_above += row["low"] > 0.5
+        exact_below += row["p_better"] <= ALPHA
+    assert len(splits) == math.comb(2 * n, n)
+    assert (ci_above, exact_below) == (bootstrap_alone, exact_alone)
+    assert supported / len(splits) <= 0.025 and refuted / len(splits) <= 0.025
+    assert supported == refuted == min(bootstrap_alone, exact_alone)  # the two directions mirror
+
+
+def test_pair_and_similar_verdict_need_the_interval_and_the_exact_test():
+    assert pair_verdict(0.6, 0.9, 5, 5, 0.01, 1.0) == "supported"
+    assert pair_verdict(0.6, 0.9, 5, 5, 0.03, 1.0) == "inconclusive"  # interval alone
+    assert pair_verdict(0.4, 0.9, 5, 5, 0.01, 1.0) == "inconclusive"  # exact test alone
+    assert pair_verdict(0.1, 0.4, 5, 5, 1.0, 0.025) == "refuted"  # <= ALPHA
+    assert pair_verdict(0.1, 0.4, 5, 5, 0.01, 1.0) == "inconclusive"  # the test in the wrong direction
+    assert similar_verdict(0.3, 0.8, 5, 5, 0.5, 0.6) == "supported"
+    assert similar_verdict(0.0, 0.4, 5, 5, 1.0, 0.004) == "refuted"
+    assert similar_verdict(0.0, 0.4, 5, 5, 1.0, 0.1) == "inconclusive"  # CI excludes 0.5, test does not
+    assert similar_verdict(0.3, 0.8, 2, 5, 0.5, 0.6) == "no data"
+
+
+def _two_baselines(n_baselines: int) -> BenchmarkData:
+    """SDA-MARL's 5 seeds rank 4, 7, 8, 9, 10 of 10 against each baseline's 1, 2, 3, 5, 6: U = 23 of
+    25, exact p = (1 + 1 + 2)/252 = 0.0159 <= 0.025 for each pair alone."""
+    acc = {"sdamarl": [0.4, 0.7, 0.8, 0.9, 1.0], "maddpg": [0.1, 0.2, 0.3, 0.5, 0.6]}
+    acc |= {"matd3": acc["maddpg"]}
+    groups = list(acc)[: 1 + n_baselines]
+    records = [_cell(g, "2v1", s, _scores(a)) for g in groups for s, a in enumerate(acc[g])]
+    return _data(records, {"main": groups}, {g: {} for g in groups})
+
+
+def test_holm_turns_pairs_significant_alone_into_inconclusive():
+    (row,) = next(c for c in evaluate_claims(_two_baselines(1), reps=REPS) if c.id == "C1").evidence
+    assert row["p_better"] == pytest.approx(4 / 252) and row["holm_better"] == pytest.approx(4 / 252)
+    assert row["low"] > 0.5 and row["verdict"] == "supported"  # one pair: significant
+    c1 = next(c for c in evaluate_claims(_two_baselines(2), reps=REPS) if c.id == "C1")
+    for r in c1.evidence:  # the same pair twice: each alone significant, Holm 2 x 4/252 = 0.032 is not
+        assert r["p_better"] == pytest.approx(4 / 252) and r["p_better"] <= ALPHA and r["low"] > 0.5
+        assert r["holm_better"] == pytest.approx(8 / 252) and r["holm_better"] > ALPHA
+        assert r["verdict"] == "inconclusive"
+    assert c1.verdict == "inconclusive"
+    assert any("Holm p: adjusted over the 2 pairs with data of this claim" in n for n in c1.notes)
+
+
+def test_c5_similar_part_is_refuted_only_by_a_significant_difference():
+    """T=50's return is below every other T's on all 5 seeds (exact p 1/252 per pair, Holm over part
+    a's 6 pairs at most 6/252 = 0.024): its three pairs differ, the other three stay similar."""
+    data = _sweep({5: 1.0, 10: 2.0, 20: 0.5, 50: 3.0}, {5: 2000, 10: 1000, 20: 3000, 50: 3000})
+    data.records = [
+        _cell(r.group, r.scenario, r.seed, _scores(0.5, reward=-5.0 - r.seed), r.curve, wall_s=r.wall_s)
+        if r.group == "sdamarl_T50" else r
+        for r in data.records
+    ]  # fmt: skip
+    c5 = next(c for c in evaluate_claims(data, reps=REPS) if c.id == "C5")
+    a = {r["comparison"]: r for r in c5.evidence if r["part"] == "a"}
+    assert {k: r["verdict"] for k, r in a.items() if "T=50" in k} == dict.fromkeys(
+        ("T=5 vs T=50", "T=10 vs T=50", "T=20 vs T=50"), "refuted"
+    )
+    assert all(r["verdict"] == "supported" for k, r in a.items() if "T=50" not in k)
+    assert max(r["holm_better"] for k, r in a.items() if "T=50" in k) == pytest.approx(6 / 252)
+    assert c5.verdict == "refuted"
 
 
 def test_shape_verdict_rules():
@@ -397,10 +553,10 @@ def test_shape_verdict_rules():
 
 def test_c6_per_variant():
     rewards = {
-        "sdamarl": [10, 11, 12],
-        "sdamarl_no_diffusion": [1, 2, 3],
-        "sdamarl_no_supervision": [20, 21, 22],
-        "sdamarl_no_bc": [10.5, 11.5, 11],
+        "sdamarl": [10, 11, 12, 13, 14],
+        "sdamarl_no_diffusion": [1, 2, 3, 4, 5],
+        "sdamarl_no_supervision": [20, 21, 22, 23, 24],
+        "sdamarl_no_bc": [10.5, 11.5, 11, 12.5, 13.5],
     }
     recs = [_cell(g, "2v1", s, _scores(0.5, reward=r)) for g, rs in rewards.items() for s, r in enumerate(rs)]
     data = _data(recs, {"ablation": list(rewards)}, {g: {} for g in rewards})
@@ -521,6 +677,11 @@ def test_write_results_md(main_data, tmp_path):
     )
     assert "Figure: [C1](figures/c1.png)" in text and "![convergence](figures/convergence.png)" in text
     assert "Statistical Precipice" in text and "### Table 5 — Path length comparison" in text
+    assert "stratified" not in text
+    assert "| P(better) [95 % CI] | exact p (better / worse) | Holm p (better / worse) | verdict |" in text
+    # C1 against MADDPG: complete separation, 1/252; Holm over C1's 3 pairs with data (MASAC has 1 seed)
+    row = "| 2v1 | MADDPG | 5 / 5 | 74.00 % vs 24.00 % | 1.00 [1.00, 1.00] | 0.0040 / 1.0000 | 0.0119 / "
+    assert row + "1.0000 | **supported** |" in text
     assert "## Robustness" in text and "### Per-seed scores: `tracking_accuracy` (%)" in text
 
 
@@ -528,9 +689,11 @@ def _floor_data(matd3_4v2: float) -> BenchmarkData:
     """2v1: everyone learns; 4v2 (expert 80 %, floor 8 %): SDA-MARL 0.5-0.7 %, MADDPG just above the
     floor on average (9 %), MATD3 at ``matd3_4v2``."""
     acc = {
-        ("2v1", "sdamarl"): [0.5, 0.6, 0.7], ("2v1", "maddpg"): [0.4, 0.5, 0.6], ("2v1", "matd3"): [0.3] * 3,
-        ("4v2", "sdamarl"): [0.005, 0.006, 0.007], ("4v2", "maddpg"): [0.07, 0.09, 0.11],
-        ("4v2", "matd3"): [matd3_4v2] * 3,
+        ("2v1", "sdamarl"): [0.5, 0.6, 0.7, 0.55, 0.65], ("2v1", "maddpg"): [0.4, 0.5, 0.6, 0.45, 0.55],
+        ("2v1", "matd3"): [0.3] * 5,
+        ("4v2", "sdamarl"): [0.005, 0.006, 0.007, 0.0055, 0.0065],
+        ("4v2", "maddpg"): [0.07, 0.08, 0.09, 0.10, 0.11],
+        ("4v2", "matd3"): [matd3_4v2] * 5,
     }  # fmt: skip
     records = [
         _cell(g, sc, s, _scores(a), _curve(None)) for (sc, g), v in acc.items() for s, a in enumerate(v)
@@ -558,7 +721,7 @@ def test_learning_floor_flags_rows_and_scenarios(tmp_path):
     # nobody reaches it on 4v2: the scenario is named, with its best group
     data = _floor_data(matd3_4v2=0.05)
     data.records = [r for r in data.records if not (r.group == "maddpg" and r.scenario == "4v2")]
-    data.records += [_cell("maddpg", "4v2", s, _scores(0.06), _curve(None)) for s in range(3)]
+    data.records += [_cell("maddpg", "4v2", s, _scores(0.06), _curve(None)) for s in range(5)]
     found = floor_scenarios(data)
     assert list(found) == ["4v2"] and found["4v2"]["best_group"] == "maddpg"
     assert found["4v2"]["best"] == pytest.approx(0.06) and found["4v2"]["expert"] == pytest.approx(0.8)

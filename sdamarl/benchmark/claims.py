@@ -6,14 +6,24 @@
     write_results_md(data, "runs/benchmark-quick/results.md", command="python recipes/benchmark.py ...")
 
 Each claim is checked per (scenario, comparison) pair with the probability of improvement P(X
-better than Y) and its 95 % stratified-bootstrap interval (:mod:`sdamarl.benchmark.stats`):
+better than Y), its 95 % percentile-bootstrap interval over seeds, and the exact one-sided
+permutation test of the same statistic in each direction (:func:`~sdamarl.benchmark.stats.exact_p_better`),
+Holm-adjusted (:func:`~sdamarl.benchmark.stats.holm`) over the claim's pairs with data, each
+direction on its own (:func:`judge_family`):
 
-- **supported**: the interval lies above 0.5; **refuted**: below 0.5; **inconclusive**: it holds
-  0.5; **no data**: fewer than :data:`MIN_SEEDS` finished seeds on either side.
+- **supported**: the interval lies above 0.5 *and* the Holm-adjusted exact p that X is better is
+  ≤ :data:`ALPHA` (0.025, one-sided: the side of the two-sided 95 % interval); **refuted**: the
+  interval lies below 0.5 and the Holm-adjusted exact p that Y is better is ≤ :data:`ALPHA`;
+  **inconclusive**: otherwise; **no data**: fewer than :data:`MIN_SEEDS` finished seeds on either
+  side. The bootstrap alone says "supported" too often at 3–5 seeds (2 of the 20 rank arrangements
+  of 3 vs 3 under no difference, 11 of 252 of 5 vs 5); the exact test holds its level at any size.
+  Its smallest p is 1 / C(n_x + n_y, n_x), so 3 vs 3 seeds (1/20) can never decide a pair, 4 vs 4
+  (1/70) one pair alone, 5 vs 5 (1/252) a family of up to 6 pairs.
 
 A claim's overall verdict (:func:`overall_verdict`) reads it as the universal statement the paper
 makes: refuted if any pair is refuted, supported if every pair is supported, no data if no pair
-has data, inconclusive otherwise. C5's "similar" part and its shape tests have their own pair rules
+has data, inconclusive otherwise. C5's "similar" part (:func:`similar_verdict`) and its shape
+tests have their own pair rules, and each of its parts is its own Holm family
 (``docs/statistics.md``).
 """
 
@@ -30,7 +40,13 @@ from typing import Any
 from sdamarl.benchmark.cells import REPO
 from sdamarl.benchmark.provenance import CODE_PATHS
 from sdamarl.benchmark.records import BenchmarkData, CellRecord
-from sdamarl.benchmark.stats import HIGHER_IS_BETTER, frames_to_threshold, probability_of_improvement
+from sdamarl.benchmark.stats import (
+    HIGHER_IS_BETTER,
+    exact_p_better,
+    frames_to_threshold,
+    holm,
+    probability_of_improvement,
+)
 from sdamarl.benchmark.tables import (
     TABLE_METRICS,
     all_scenarios,
@@ -42,6 +58,7 @@ from sdamarl.benchmark.tables import (
 )
 
 __all__ = [
+    "ALPHA",
     "C4_EXPERT_FRACTION",
     "C5_RETURN_FRACTION",
     "FLOOR_EXPERT_FRACTION",
@@ -51,9 +68,11 @@ __all__ = [
     "c5_threshold",
     "evaluate_claims",
     "floor_scenarios",
+    "judge_family",
     "learning_floor",
     "overall_verdict",
     "pair_verdict",
+    "similar_verdict",
     "wall_per_frame",
     "write_results_md",
 ]
@@ -61,6 +80,9 @@ __all__ = [
 VERDICTS = ("supported", "refuted", "inconclusive", "no data")
 #: fewest finished seeds on each side of a comparison
 MIN_SEEDS = 3
+#: level of the exact one-sided test in each direction, after Holm's correction over a claim's
+#: pairs: 0.025, the side of the two-sided 95 % bootstrap interval the verdict also asks
+ALPHA = 0.025
 #: C4's accuracy threshold: this fraction of the scripted expert's accuracy on the scenario
 C4_EXPERT_FRACTION = 0.5
 #: C5's return threshold: this fraction of the way from the random policy's return to the expert's
@@ -95,21 +117,67 @@ class Claim:
         return [r for r in self.evidence if r.get("floor")]
 
 
-def pair_verdict(low: float, high: float, n_x: int, n_y: int) -> str:
-    """The verdict of one comparison from the interval of P(X better than Y).
+def pair_verdict(low: float, high: float, n_x: int, n_y: int, p_better: float, p_worse: float) -> str:
+    """The verdict of one comparison from the interval ``[low, high]`` of P(X better than Y) and the
+    Holm-adjusted exact one-sided p-values that X is better (``p_better``) and that Y is better
+    (``p_worse``): supported when the interval lies above 0.5 and ``p_better`` ≤ :data:`ALPHA`,
+    refuted when it lies below 0.5 and ``p_worse`` ≤ :data:`ALPHA`, else inconclusive; no data
+    below :data:`MIN_SEEDS` seeds on a side.
 
-    >>> pair_verdict(0.6, 0.9, 3, 3), pair_verdict(0.1, 0.4, 3, 3), pair_verdict(0.3, 0.8, 3, 3)
-    ('supported', 'refuted', 'inconclusive')
-    >>> pair_verdict(1.0, 1.0, 1, 3)
+    >>> pair_verdict(0.6, 0.9, 5, 5, 0.004, 1.0), pair_verdict(0.1, 0.4, 5, 5, 1.0, 0.004)
+    ('supported', 'refuted')
+    >>> pair_verdict(0.6, 0.9, 5, 5, 0.05, 1.0), pair_verdict(0.3, 0.8, 5, 5, 0.004, 1.0)  # one is not enough
+    ('inconclusive', 'inconclusive')
+    >>> pair_verdict(1.0, 1.0, 1, 3, 0.25, 1.0)
     'no data'
     """
     if min(n_x, n_y) < MIN_SEEDS:
         return "no data"
-    if low > 0.5:
+    if low > 0.5 and p_better <= ALPHA:
         return "supported"
-    if high < 0.5:
+    if high < 0.5 and p_worse <= ALPHA:
         return "refuted"
     return "inconclusive"
+
+
+def similar_verdict(low: float, high: float, n_x: int, n_y: int, p_better: float, p_worse: float) -> str:
+    """C5's "similar" verdict of one pair (arguments as :func:`pair_verdict`): refuted when the pair
+    differs by :func:`pair_verdict`'s rule (interval beyond 0.5 on a side and that side's
+    Holm-adjusted exact p ≤ :data:`ALPHA`); supported when the interval holds 0.5 and neither exact
+    p is ≤ :data:`ALPHA`; inconclusive when the interval and the exact test disagree. Supported
+    means no difference detected, not equality shown.
+
+    >>> similar_verdict(0.3, 0.8, 5, 5, 0.4, 0.7), similar_verdict(0.6, 1.0, 5, 5, 0.004, 1.0)
+    ('supported', 'refuted')
+    >>> similar_verdict(0.6, 1.0, 5, 5, 0.2, 1.0)  # the interval excludes 0.5, the exact test does not
+    'inconclusive'
+    """
+    differ = pair_verdict(low, high, n_x, n_y, p_better, p_worse)
+    if differ == "no data":
+        return "no data"
+    if differ in ("supported", "refuted"):
+        return "refuted"
+    if low <= 0.5 <= high and min(p_better, p_worse) > ALPHA:
+        return "supported"
+    return "inconclusive"
+
+
+def judge_family(rows: list[dict[str, Any]], similar: bool = False) -> list[dict[str, Any]]:
+    """Set the verdict of each of ``rows`` (one claim's family of comparisons, from ``_compare``):
+    the exact p-values of the rows with data (``p_better``, ``p_worse``) are Holm-adjusted over the
+    family, each direction on its own (``holm_better``, ``holm_worse``), then :func:`pair_verdict`
+    (:func:`similar_verdict` with ``similar``). Returns ``rows``."""
+    tested = [r for r in rows if r.get("p_better") is not None]
+    for key in ("better", "worse"):
+        for r, q in zip(tested, holm([r[f"p_{key}"] for r in tested])):
+            r[f"holm_{key}"] = q
+    rule = similar_verdict if similar else pair_verdict
+    for r in rows:
+        if r.get("p_better") is None:
+            r["verdict"] = "no data"
+        else:
+            r["verdict"] = rule(r["low"], r["high"], r["n_x"], r["n_y"], r["holm_better"], r["holm_worse"])
+    return rows
 
 
 def overall_verdict(verdicts: Sequence[str]) -> str:
@@ -130,6 +198,17 @@ def overall_verdict(verdicts: Sequence[str]) -> str:
     if all(v == "supported" for v in verdicts):
         return "supported"
     return "inconclusive"
+
+
+def _family_note(rows: Sequence[dict[str, Any]], what: str = "of this claim") -> str:
+    """The note that says which pairs a claim's Holm correction runs over ("" when none has data)."""
+    k = sum(r.get("p_better") is not None for r in rows)
+    if not k:
+        return ""
+    return (
+        f"Exact p: the one-sided exact permutation test that X is better / that Y is better; Holm p: "
+        f"adjusted over the {k} pair{'s' * (k != 1)} with data {what}, each direction on its own."
+    )
 
 
 # ------------------------------------------------------------------------------------- comparisons
@@ -159,14 +238,18 @@ def _compare(
     seed: int,
     part: str | None = None,
 ) -> dict[str, Any]:
-    """One evidence row: P(X better than Y) with its CI and the pair verdict."""
+    """One evidence row: P(X better than Y) with its CI and, with :data:`MIN_SEEDS` seeds a side,
+    the exact one-sided p-values of both directions; :func:`judge_family` sets its verdict."""
     row: dict[str, Any] = dict(
         part=part, scenario=scenario, comparison=comparison, n_x=len(xs), n_y=len(ys),
-        values=f"{_summary(xs, metric)} vs {_summary(ys, metric)}", poi=None, low=None, high=None, detail="",
+        values=f"{_summary(xs, metric)} vs {_summary(ys, metric)}", poi=None, low=None, high=None,
+        p_better=None, p_worse=None, holm_better=None, holm_worse=None, verdict="no data", detail="",
     )  # fmt: skip
     if xs and ys:
         row["poi"], row["low"], row["high"] = probability_of_improvement(xs, ys, higher_is_better, reps, seed)
-    row["verdict"] = pair_verdict(row["low"], row["high"], len(xs), len(ys)) if xs and ys else "no data"
+    if min(len(xs), len(ys)) >= MIN_SEEDS:
+        row["p_better"] = exact_p_better(xs, ys, higher_is_better)
+        row["p_worse"] = exact_p_better(ys, xs, higher_is_better)
     return row
 
 
@@ -244,8 +327,11 @@ def _beats_baselines(
                 xs, ys = _finite_scores(data, first, sc, metric), _finite_scores(data, b, sc, metric)
                 row = _compare(sc, data.label(b), xs, ys, HIGHER_IS_BETTER[metric], metric, reps, seed)
                 rows.append(_mark_floor(data, row, (first, b), sc))
+    judge_family(rows)
     better = "higher" if HIGHER_IS_BETTER[metric] else "lower"
     notes = [f"Metric `{metric}` ({better} is better); P = P({data.label(first)} better than the baseline)."]
+    if family := _family_note(rows):
+        notes.append(family)
     if claim_id == "C1":
         notes.append(DIAGNOSIS_NOTE)
     return Claim(
@@ -299,6 +385,9 @@ def _converges_faster(data: BenchmarkData, statement: str, reps: int, seed: int)
         "expert's accuracy on the scenario (median over seeds shown); a seed that never reaches it is "
         "censored (∞) and ranks after every seed that does. P = P(SDA-MARL needs fewer frames).",
     )
+    judge_family(rows)
+    if family := _family_note(rows):
+        notes.insert(1, family)
     return Claim("C4", statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes)
 
 
@@ -307,12 +396,25 @@ def wall_per_frame(cell: CellRecord, total_frames: int | None = None) -> float |
     return cell.seconds_per_frame(total_frames)
 
 
-def _direction(xs: Sequence[float], ys: Sequence[float], reps: int, seed: int) -> tuple[int | None, tuple]:
-    """+1 if Y (the next T) is significantly faster (lower), -1 slower, 0 neither, None no data."""
-    if min(len(xs), len(ys)) < MIN_SEEDS:
-        return None, (None, None, None)
-    p, lo, hi = probability_of_improvement(ys, xs, higher_is_better=False, reps=reps, seed=seed)
-    return (1 if lo > 0.5 else -1 if hi < 0.5 else 0), (p, lo, hi)
+def _step_tests(values: Sequence[list[float]], reps: int, seed: int) -> dict[tuple[int, int], dict | None]:
+    """For every pair i < j of the ordered settings' ``values`` (lower is faster): P(j needs less
+    than i) with its interval and the exact p-values of both directions (``_compare``'s row, the
+    verdict still unset), None without :data:`MIN_SEEDS` values on both sides."""
+    out: dict[tuple[int, int], dict | None] = {}
+    for i in range(len(values)):
+        for j in range(i + 1, len(values)):
+            later, earlier = values[j], values[i]
+            enough = min(len(later), len(earlier)) >= MIN_SEEDS
+            out[(i, j)] = _compare("", "", later, earlier, False, None, reps, seed) if enough else None
+    return out
+
+
+def _direction(test: dict[str, Any] | None) -> int | None:
+    """+1 if the later setting is significantly faster (:func:`pair_verdict` "supported" after
+    :func:`judge_family`), -1 slower ("refuted"), 0 neither, None no data."""
+    if test is None:
+        return None
+    return {"supported": 1, "refuted": -1}.get(test["verdict"], 0)
 
 
 def shape_verdict(directions: Mapping[tuple[int, int], int | None], k: int) -> str:
@@ -341,20 +443,37 @@ def shape_verdict(directions: Mapping[tuple[int, int], int | None], k: int) -> s
     return "inconclusive"
 
 
+def _shape_rows(
+    part: str, entries: Sequence[tuple[str, Sequence[str], Sequence[list[float]]]], reps: int, seed: int
+) -> tuple[list[dict[str, Any]], int]:
+    """One evidence row per ``(scenario, names, values)`` of ``entries``: is ``values`` (lower is
+    faster) non-monotonic over the ordered settings? The pairwise tests of every entry are one Holm
+    family (the part's); returns the rows and the family's size."""
+    tests = [_step_tests(values, reps, seed) for _, _, values in entries]
+    family = [t for ts in tests for t in ts.values() if t is not None]
+    judge_family(family)
+    rows = [_shape_row(sc, part, names, values, ts) for (sc, names, values), ts in zip(entries, tests)]
+    return rows, len(family)
+
+
 def _shape_row(
-    scenario: str, part: str, names: Sequence[str], values: Sequence[list[float]], reps: int, seed: int
+    scenario: str,
+    part: str,
+    names: Sequence[str],
+    values: Sequence[list[float]],
+    tests: Mapping[tuple[int, int], dict[str, Any] | None],
 ) -> dict[str, Any]:
-    """One evidence row: is ``values`` (lower is faster) non-monotonic over the ordered settings?"""
+    """One evidence row from the judged pairwise ``tests`` of :func:`_step_tests`."""
     k = len(values)
-    directions, steps = {}, []
-    for i in range(k):
-        for j in range(i + 1, k):
-            d, (p, lo, hi) = _direction(values[i], values[j], reps, seed)
-            directions[(i, j)] = d
-            if j == i + 1:
-                sym = {1: "faster", -1: "slower", 0: "similar", None: "no data"}[d]
-                ci = "" if p is None else f" (P {p:.2f} [{lo:.2f}, {hi:.2f}])"
-                steps.append(f"{names[i]}→{names[j]}: {sym}{ci}")
+    directions = {pair: _direction(t) for pair, t in tests.items()}
+    steps = []
+    for i in range(k - 1):
+        t, sym = tests[(i, i + 1)], {1: "faster", -1: "slower", 0: "similar", None: "no data"}
+        ci = "" if t is None else (
+            f" (P {t['poi']:.2f} [{t['low']:.2f}, {t['high']:.2f}], Holm p "
+            f"{_p(t['holm_better'])} / {_p(t['holm_worse'])})"
+        )  # fmt: skip
+        steps.append(f"{names[i]}→{names[i + 1]}: {sym[directions[(i, i + 1)]]}{ci}")
     n = " / ".join(str(len(v)) for v in values)
     medians = ", ".join(_summary(v, None) for v in values)
     return dict(
@@ -375,7 +494,7 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
         else data.label(g)
         for g in groups
     ]
-    similar, speed, wall, missing = [], [], [], []
+    similar, speed_in, wall_in, missing = [], [], [], []
     for sc in data.study_scenarios("diffusion_steps"):
         present = [i for i, g in enumerate(groups) if data.cells(g, sc, done_only=False)]
         if len(present) < 2:
@@ -388,36 +507,46 @@ def _diffusion_steps(data: BenchmarkData, statement: str, reps: int, seed: int) 
                     row = _compare(
                         sc, f"{names[a]} vs {names[b]}", xs, ys, True, "episode_reward", reps, seed, "a"
                     )
-                    if row["verdict"] in ("supported", "refuted", "inconclusive"):  # similar = CI holds 0.5
-                        row["verdict"] = "supported" if row["low"] <= 0.5 <= row["high"] else "refuted"
                     similar.append(_mark_floor(data, row, (groups[a], groups[b]), sc))
         sub, subnames = [groups[i] for i in present], [names[i] for i in present]
         thr = c5_threshold(data, sc)
         frames = [_frames(data.cells(g, sc), thr, "episode_reward") if thr is not None else [] for g in sub]
         if thr is None:
             missing.append(sc)
-        speed.append(_mark_floor(data, _shape_row(sc, "b", subnames, frames, reps, seed), sub, sc))
+        speed_in.append((sc, subnames, frames, sub))
         walls = [
             [w for c in data.cells(g, sc) if (w := wall_per_frame(c, data.frames(sc))) is not None]
             for g in sub
         ]
-        wall.append(_shape_row(sc, "c", subnames, walls, reps, seed))
+        wall_in.append((sc, subnames, walls))
+    judge_family(similar, similar=True)
+    speed, n_speed = _shape_rows("b", [e[:3] for e in speed_in], reps, seed)
+    speed = [_mark_floor(data, row, e[3], e[0]) for row, e in zip(speed, speed_in)]
+    wall, n_wall = _shape_rows("c", wall_in, reps, seed)
+    family_a = _family_note(similar, "of part a")
     parts = [overall_verdict([r["verdict"] for r in rows]) for rows in (similar, speed)]
     notes = [
-        "a: final `episode_reward` of every pair of T; a pair is *supported* (similar) when the CI of "
-        "P(improvement) holds 0.5, *refuted* when it excludes 0.5 (no detected difference is not proof "
-        f"of equality). Part verdict: {overall_verdict([r['verdict'] for r in similar])}.",
+        "a: final `episode_reward` of every pair of T; a pair is *refuted* (not similar) when it "
+        "differs by the pair rule (CI of P(improvement) beyond 0.5 on a side and that side's "
+        f"Holm-adjusted exact p ≤ {ALPHA:g}), *supported* (similar) when the CI holds 0.5 and neither "
+        f"exact p is ≤ {ALPHA:g}, *inconclusive* when the CI and the exact test disagree (no "
+        f"detected difference is not proof of equality). {family_a + ' ' if family_a else ''}Part "
+        f"verdict: {overall_verdict([r['verdict'] for r in similar])}.",
         f"b: frames to the first evaluation whose `episode_reward` is {C5_RETURN_FRACTION:g} of the way "
         "from the random policy's return to the scripted expert's (Fig. 4 plots the return; never: "
         "censored, as C4) over T; *supported* when the "
         "speed changes direction significantly (a < b < c with b faster than a and c slower than b, or "
-        "the reverse), *refuted* when every step is significant in one direction (monotonic). Part "
+        "the reverse), *refuted* when every step is significant in one direction (monotonic). A step is "
+        "significant by the pair rule (CI of P(faster) beyond 0.5 and the Holm-adjusted exact p of "
+        f"that direction ≤ {ALPHA:g}; the detail gives Holm p faster / slower), Holm over the {n_speed} "
+        "pairs of T with data of part b, each direction on its own. Part "
         f"verdict: {overall_verdict([r['verdict'] for r in speed])}.",
-        "c (context, not in the overall verdict): training wall seconds per frame over T, same rule. "
+        "c (context, not in the overall verdict): training wall seconds per frame over T, same rule "
+        f"(Holm over the {n_wall} pairs of part c). "
         f"Part verdict: {overall_verdict([r['verdict'] for r in wall])}; cells that ran side by side "
         "on one machine share its cores, so wall times are noisy.",
-        "Overall: the rule over the verdicts of parts a and b. Pairwise tests are not corrected for "
-        "multiple comparisons.",
+        "Overall: the rule over the verdicts of parts a and b; each part is its own Holm family (a "
+        "rejection in part a counts against the claim, in part b for it).",
     ]
     if missing:
         notes.append(f"{', '.join(missing)}: no expert or random return in `reference/`: part b has no data.")
@@ -428,18 +557,20 @@ def _ablation(data: BenchmarkData, statement: str, reps: int, seed: int) -> Clai
     if "ablation" not in data.studies:
         return _missing_study("C6", statement, "ablation")
     full, *variants = data.studies["ablation"]
-    rows, notes = [], []
+    by_variant: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for v in variants:
-        vrows = []
         for sc in data.study_scenarios("ablation"):
             if _configured(data, (full, v), sc):
                 xs = _finite_scores(data, full, sc, "episode_reward")
                 ys = _finite_scores(data, v, sc, "episode_reward")
                 row = _compare(sc, data.label(v), xs, ys, True, "episode_reward", reps, seed)
-                vrows.append(_mark_floor(data, row, (full, v), sc))
-        rows += vrows
-        notes.append(f"{data.label(v)}: {overall_verdict([r['verdict'] for r in vrows])}.")
+                by_variant[v].append(_mark_floor(data, row, (full, v), sc))
+    rows = [r for v in variants for r in by_variant[v]]
+    judge_family(rows)  # one family: the claim's verdict is made from every variant's pairs
+    notes = [f"{data.label(v)}: {overall_verdict([r['verdict'] for r in by_variant[v]])}." for v in variants]
     notes.insert(0, f"Final `episode_reward`; P = P({data.label(full)} better than the ablated variant).")
+    if family := _family_note(rows):
+        notes.insert(1, f"{family} The verdict per variant reads the same Holm values.")
     notes.append(DIAGNOSIS_NOTE)
     return Claim("C6", statement, overall_verdict([r["verdict"] for r in rows]), evidence=rows, notes=notes)
 
@@ -493,18 +624,29 @@ HOW_TO_READ = (
     "Each seed's score is the mean of its run's last three evaluations. **mean ± SD (n)**: over the n "
     "finished seeds (sample SD). **IQM**: the interquartile mean, the mean of the middle 50 % of seed "
     "scores (25 % trimmed mean), robust to one outlying seed yet less noisy than the median. **[95 % "
-    "CI]**: a percentile interval from the stratified bootstrap: seeds are resampled with replacement "
-    "within each scenario (replicates: see above). **P(X better)**: the probability of improvement, the "
-    "chance that a random seed of X scores better than a random seed of the other algorithm on the same "
-    "scenario (ties count ½), with its bootstrap CI; 0.5 means no difference. A verdict is *supported* "
-    "when that CI lies above 0.5, *refuted* below 0.5, *inconclusive* when it holds 0.5, *no data* "
-    f"below {MIN_SEEDS} finished seeds on a side. With few seeds the intervals are wide: an inconclusive "
-    "verdict says the benchmark cannot tell, not that the algorithms are equal; and when every seed of X "
-    "beats every seed of Y the interval is [1.00, 1.00], which happens by chance with probability "
-    "1/C(n_x + n_y, n_x) (1/6 for 2 vs 2 seeds, 1/252 for 5 vs 5): a *supported* from 2–3 seeds a side is "
-    "weak. Pairs are not corrected for multiple comparisons. Methods after Agarwal et "
-    "al. (2021), *Deep Reinforcement Learning at the Edge of the Statistical Precipice* (NeurIPS), "
-    "computed with their `rliable` library; the tables' layout follows the paper's Tables 2–5."
+    "CI]**: a percentile bootstrap interval over seeds: a scenario's seeds are resampled with "
+    "replacement (replicates: see above). **P(X better)**: the probability of improvement, the chance "
+    "that a random seed of X scores better than a random seed of the other algorithm on the same "
+    "scenario (ties count ½), with its bootstrap CI; 0.5 means no difference. **exact p (better / "
+    "worse)**: the one-sided exact permutation test of P(X better) in each direction, the share of all "
+    "C(n_x + n_y, n_x) ways to relabel the pair's pooled seed scores as X's and Y's whose P(X better) "
+    "is at least (better) or at most (worse) the observed one, ties counted on the actual values. "
+    "**Holm p**: the same p-values Holm–Bonferroni adjusted over the claim's pairs with data, each "
+    "direction on its own (each claim's notes give the family). A pair is *supported* when its CI lies "
+    f"above 0.5 **and** its Holm p (better) is ≤ {ALPHA:g}, *refuted* when its CI lies below 0.5 and its "
+    f"Holm p (worse) is ≤ {ALPHA:g}, *inconclusive* otherwise, *no data* below {MIN_SEEDS} finished "
+    f"seeds on a side; {ALPHA:g} one-sided is the side of the two-sided 95 % interval. The bootstrap "
+    "alone is optimistic at these sizes: with no difference its CI lies above 0.5 in 2 of the 20 rank "
+    "arrangements of 3 vs 3 seeds and 11 of the 252 of 5 vs 5, against a nominal 2.5 %. The exact test "
+    "holds its level at any size, and Holm holds it over a claim's pairs: the chance that a claim calls "
+    f"any pair supported (or any refuted) whose two sides do not differ is at most {ALPHA:g}. The "
+    "smallest exact p is 1/C(n_x + n_y, n_x), every seed of X beating every seed of Y: 1/20 for 3 vs 3 "
+    "seeds, so 3 seeds a side never decide a pair; 1/70 for 4 vs 4; 1/252 for 5 vs 5, where a claim "
+    "of up to 6 pairs can decide its most separated pair. An inconclusive verdict says the benchmark "
+    "cannot tell, not that the algorithms are equal. Methods after Agarwal et al. (2021), *Deep "
+    "Reinforcement Learning at the Edge of the Statistical Precipice* (NeurIPS), computed with their "
+    "`rliable` library; the exact test and Holm's correction (Holm 1979) are ours "
+    "(`sdamarl.benchmark.stats`); the tables' layout follows the paper's Tables 2–5."
 )
 
 
@@ -512,21 +654,32 @@ def _pct(x: float | None) -> str:
     return "—" if x is None or math.isnan(x) else f"{x:.2f}"
 
 
+def _p(x: float | None) -> str:
+    """A p-value for the tables: 4 decimals (so ≤ 0.025 reads off them), "—" for none."""
+    if x is None or math.isnan(x):
+        return "—"
+    return f"{x:.4f}" if x >= 1e-4 else f"{x:.1e}"
+
+
 def _evidence_table(rows: list[dict[str, Any]]) -> list[str]:
     if not rows:
         return ["_No comparison: the groups are not configured in this benchmark._"]
     with_part = any(r.get("part") for r in rows)
     with_detail = any(r.get("detail") for r in rows)
-    head = ["part"] * with_part + ["scenario", "comparison", "n", "values", "P(better) [95 % CI]", "verdict"]
-    head += ["detail"] * with_detail
+    head = ["part"] * with_part + ["scenario", "comparison", "n", "values", "P(better) [95 % CI]"]
+    head += ["exact p (better / worse)", "Holm p (better / worse)", "verdict"] + ["detail"] * with_detail
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
         n = r.get("n") or f"{r['n_x']} / {r['n_y']}"
         p = "—" if r["poi"] is None else _pct(r["poi"])
         if r["poi"] is not None and r["low"] is not None and not math.isnan(r["low"]):
             p += f" [{_pct(r['low'])}, {_pct(r['high'])}]"
+        exact, adjusted = "—", "—"
+        if r.get("p_better") is not None:
+            exact = f"{_p(r['p_better'])} / {_p(r['p_worse'])}"
+            adjusted = f"{_p(r['holm_better'])} / {_p(r['holm_worse'])}"
         cells = [r.get("part") or ""] * with_part + [r["scenario"], r["comparison"], n, r["values"], p]
-        cells += [f"**{r['verdict']}**"] + [r.get("detail", "")] * with_detail
+        cells += [exact, adjusted, f"**{r['verdict']}**"] + [r.get("detail", "")] * with_detail
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -616,7 +769,8 @@ def write_results_md(
         f"- Cells: {status.count('done')} finished, {status.count('pending')} pending, "
         f"{status.count('failed')} failed (of {len(status)}); reference rows for "
         f"{', '.join(sorted(data.references)) or 'no scenario'}.",
-        f"- Bootstrap: {reps} replicates, seed {seed}, 95 % intervals.",
+        f"- Bootstrap: {reps} replicates, seed {seed}, 95 % intervals; exact permutation tests, one-sided "
+        f"at {ALPHA:g} after Holm's correction over each claim's pairs.",
         *_code_lines(data),
         *_floor_lines(data),
         "",

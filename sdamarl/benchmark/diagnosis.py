@@ -163,12 +163,12 @@ def diagnosis_table(
     folder or results ledger ``root`` (a group may be another folder's, :func:`split_group`; with
     ``platform``, only the cells whose ``cell.json`` platform matches it, e.g. ``{"torch":
     "2.16.0+cu132"}``): per arm the seeds' ``mean_last_3`` scores (in %), mean ± SD,
-    P(arm better than ``reference``) [95 % CI] (stratified bootstrap, :mod:`sdamarl.benchmark.stats`;
-    better as :data:`~sdamarl.benchmark.stats.HIGHER_IS_BETTER` says for ``metric``), mean
-    updates, frames/s and the diagnostics at the end (means over seeds); with ``norms`` also the
-    two gradient norms of :data:`KEPT_SCALARS` (mean over the seeds that kept them, their number in
-    brackets when not all did). Arms with no finished cell are left out; seeds are matched by
-    number."""
+    P(arm better than ``reference``) [95 % CI] (percentile bootstrap over seeds,
+    :mod:`sdamarl.benchmark.stats`; better as :data:`~sdamarl.benchmark.stats.HIGHER_IS_BETTER`
+    says for ``metric``), mean updates, frames/s and the diagnostics at the end (means over
+    seeds); with ``norms`` also the two gradient norms of :data:`KEPT_SCALARS` (mean over the seeds
+    that kept them, their number in brackets when not all did). Arms with no finished cell are left
+    out; seeds are matched by number."""
     root = Path(root)
     labels = dict(labels or {})
     cells = _finished(root, groups, scenario, platform)

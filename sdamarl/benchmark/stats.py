@@ -6,13 +6,24 @@
     0.5
 
 Scores come as ``[runs, tasks]`` arrays (tasks = scenarios, runs = seeds); a 1-D array is one task.
-Intervals are rliable's stratified percentile bootstrap: runs are resampled with replacement within
-each task (``rly.get_interval_estimates``). rliable needs a rectangular array, so every task must
-have the same number of runs: the tables and claims call these per scenario (one task), where
-unequal seed counts across scenarios do not matter; a NaN in the array is refused.
+Intervals are rliable's percentile bootstrap over seeds (``rly.get_interval_estimates``): runs are
+resampled with replacement, and with several tasks within each task. rliable needs a rectangular
+array, so every task must have the same number of runs: the tables and claims call these per
+scenario (one task), where unequal seed counts across scenarios do not matter; a NaN in the array
+is refused.
 
 With one run a bootstrap has nothing to resample: the point is returned with a NaN interval (a
 zero-width interval would claim certainty it does not have).
+
+At 3–5 seeds a side the percentile bootstrap is too optimistic to decide alone (under no
+difference its interval of P(X better) lies above 0.5 in 2 of the 20 rank arrangements of 3 vs 3
+seeds and 11 of the 252 of 5 vs 5, against a nominal 2.5 %), so the claims also ask an exact
+test, :func:`exact_p_better`, corrected over a claim's pairs with :func:`holm`:
+
+    >>> exact_p_better([3, 4, 5], [0, 1, 2])  # 1 of the C(6, 3) = 20 relabellings is as extreme
+    0.05
+    >>> holm([0.01, 0.04])  # 2 x 0.01, then max(0.02, 1 x 0.04)
+    [0.02, 0.04]
 """
 
 from __future__ import annotations
@@ -20,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from itertools import chain, combinations
 
 import numpy as np
 from rliable import library as rly
@@ -27,8 +39,11 @@ from rliable import metrics
 
 __all__ = [
     "HIGHER_IS_BETTER",
+    "MAX_RELABELLINGS",
     "bootstrap_ci",
+    "exact_p_better",
     "frames_to_threshold",
+    "holm",
     "iqm",
     "mean_sd",
     "probability_of_improvement",
@@ -124,7 +139,7 @@ def bootstrap_ci(
     confidence: float = 0.95,
 ) -> tuple[float, float, float]:
     """``(point, low, high)`` of ``statistic`` ("iqm" or "mean" of per-task means) with rliable's
-    stratified bootstrap percentile interval over runs (within each task).
+    percentile bootstrap interval over runs (seeds; with several tasks, resampled within each).
 
     One run: ``(point, nan, nan)``.
 
@@ -165,8 +180,9 @@ def probability_of_improvement(
     confidence: float = 0.95,
 ) -> tuple[float, float, float]:
     """``(point, low, high)`` of P(X better than Y): the chance that a random run of X beats a
-    random run of Y on the same task (ties 1/2), averaged over tasks, with rliable's stratified
-    bootstrap (X and Y resampled independently). Lower-is-better scores are negated first.
+    random run of Y on the same task (ties 1/2), averaged over tasks, with rliable's percentile
+    bootstrap over runs (X and Y resampled independently; with several tasks, within each task).
+    Lower-is-better scores are negated first.
 
     Scores may be ``inf`` (a censored "never reached", ranked after every finite value).
     Fewer than two runs on either side: ``(point, nan, nan)``.
@@ -203,6 +219,93 @@ def probability_of_improvement(
 def _order_key(a: np.ndarray) -> tuple[tuple[int, ...], bytes]:
     """A total order on score arrays (shape, then bytes) that does not depend on argument order."""
     return a.shape, np.ascontiguousarray(a).tobytes()
+
+
+#: the most relabellings :func:`exact_p_better` enumerates: C(22, 11) = 705 432 (11 vs 11 seeds)
+#: takes about a second; beyond, it refuses rather than run for minutes
+MAX_RELABELLINGS = 1_000_000
+
+
+def exact_p_better(
+    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray, higher_is_better: bool = True
+) -> float:
+    """One-sided exact p-value that X is better than Y: a permutation test of the probability of
+    improvement. The statistic is U = (pairs with x better than y) + ½ · (tied pairs), counted on
+    the actual values; the p-value is the share of all C(n_x + n_y, n_x) relabellings of the pooled
+    scores (which n_x of them are X's) whose U is at least the observed one.
+
+    Why this test: its statistic is the one the claims' interval is about (U / (n_x n_y) is
+    P(X better), ties ½), so test and interval read the same number; U with ties ½ is the
+    Mann–Whitney statistic on mid-ranks, and enumerating the relabellings of the observed values
+    makes the test exact with ties (tabled exact Mann–Whitney distributions assume none). It needs
+    nothing but exchangeability of the seeds under "no difference", and is exact at 3–5 seeds,
+    where the bootstrap is not. Its smallest p-value is 1 / C(n_x + n_y, n_x): 1/20 for 3 vs 3, 1/70
+    for 4 vs 4, 1/252 for 5 vs 5. The other direction is ``exact_p_better(y, x)``.
+
+    ``x`` and ``y`` are 1-D (one task); ``inf`` is allowed (a censored "never reached": it loses to
+    every finite value and ties another ``inf``; negated when lower is better). NaN, empty or 2-D
+    input, and more than :data:`MAX_RELABELLINGS` relabellings, are a ``ValueError``.
+
+    >>> exact_p_better([3, 4, 5], [0, 1, 2]), exact_p_better([0, 1, 2], [3, 4, 5])  # 1/20, 20/20
+    (0.05, 1.0)
+    >>> exact_p_better([2, 3, 3], [1, 2, 3])  # ties: mid-ranks (hand count in the tests): 7/20
+    0.35
+    >>> exact_p_better([5, 6, 7], [1, 2, 3], higher_is_better=False)  # lower is better: X is worse
+    1.0
+    """
+    a, b = _one_task(x, "x"), _one_task(y, "y")
+    if not higher_is_better:
+        a, b = -a, -b
+    n_x, n = a.size, a.size + b.size
+    count = math.comb(n, n_x)
+    if count > MAX_RELABELLINGS:
+        raise ValueError(
+            f"exact test of {n_x} vs {b.size} seeds: C({n}, {n_x}) = {count:,} relabellings, more than "
+            f"MAX_RELABELLINGS = {MAX_RELABELLINGS:,}; use fewer seeds or a sampled permutation test"
+        )
+    pooled = np.concatenate([a, b])
+    # twice a value's score against every pooled value (2 better, 1 tied, itself included, 0 worse):
+    # 2U of a relabelling A is the sum of its values' scores minus n_x^2 (the pairs within A), so
+    # the sum over A orders the relabellings as U does, in exact integers
+    score = (2 * (pooled[:, None] > pooled[None, :]) + (pooled[:, None] == pooled[None, :])).sum(axis=1)
+    observed = int(score[:n_x].sum())
+    picks = np.fromiter(chain.from_iterable(combinations(range(n), n_x)), dtype=np.intp, count=count * n_x)
+    sums = score[picks.reshape(count, n_x)].sum(axis=1)
+    return float(np.count_nonzero(sums >= observed) / count)
+
+
+def _one_task(scores: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
+    """``scores`` as a non-empty 1-D float array without NaN (one task's runs)."""
+    a = np.asarray(scores, dtype=float)
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D array of one task's runs, got shape {a.shape}")
+    if np.isnan(a).any():
+        raise ValueError(f"{name} holds NaN: drop the NaN runs first")
+    return a
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm–Bonferroni adjusted p-values, in the input order: the i-th smallest of m is multiplied by
+    m − i + 1, each is raised to the largest adjusted value before it (so the order of the p-values
+    is kept) and capped at 1. Rejecting every hypothesis whose adjusted p is ≤ α keeps the chance
+    of any false rejection in the family ≤ α (Holm 1979), under any dependence.
+
+    >>> holm([0.01, 0.04, 0.03, 0.005])  # 4 x 0.005; 3 x 0.01; 2 x 0.03; max(0.06, 1 x 0.04)
+    [0.03, 0.06, 0.06, 0.02]
+    >>> holm([0.25, 0.5, 0.125]), holm([])  # 3 x 0.125 = 0.375; 2 x 0.25 = 0.5; 1 x 0.5
+    ([0.5, 0.5, 0.375], [])
+    >>> holm([0.6, 0.9])  # 2 x 0.6 = 1.2, capped
+    [1.0, 1.0]
+    """
+    p = [float(v) for v in p_values]
+    bad = [v for v in p if not 0.0 <= v <= 1.0]  # NaN fails both comparisons
+    if bad:
+        raise ValueError(f"p-values must lie in [0, 1], got {bad}")
+    m, out, running = len(p), [0.0] * len(p), 0.0
+    for rank, i in enumerate(sorted(range(m), key=p.__getitem__)):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out
 
 
 def frames_to_threshold(

@@ -313,7 +313,7 @@ def _notes(mrows: list[dict[str, Any]]) -> list[str]:
         notes.append("Seeds with a NaN score, left out of the statistics: " + ", ".join(nans) + ".")
     notes.append(
         "n = finished seeds (reference rows: evaluation episodes pooled, no CI); IQM and P(improvement) "
-        "intervals: stratified bootstrap over seeds, 95 %."
+        "intervals: percentile bootstrap over seeds, 95 %."
     )
     return ["", *notes]
 
