@@ -6,17 +6,19 @@ from __future__ import annotations
 import importlib.util
 import re
 import sys
+import textwrap
 
 import pytest
 from omegaconf import OmegaConf
 from recipe_runs import ROOT, TINY, load_recipe
 
-from sdamarl.algorithms import ALGORITHMS, Algorithm, get_algorithm, register_algorithm
+from sdamarl.algorithms import ALGORITHMS, MADDPG, Algorithm, get_algorithm, register_algorithm
 from sdamarl.algorithms.base import COMMON_CHOICES
+from sdamarl.algorithms.registry import LOSS_REGISTRIES, register_loss, resolve_loss
 from sdamarl.loop import configure, recipe
 from sdamarl.runs import load_run
 
-BUILT_IN = ("sdamarl", "maddpg", "matd3", "masac", "maac", "mappo", "ma_a3c", "dsbm")
+BUILT_IN = ("sdamarl", "maddpg", "matd3", "masac", "maac", "mappo", "ma_a3c", "dsbm", "iddpg")
 
 
 def _choice_keys() -> list[tuple[str, str]]:
@@ -36,6 +38,15 @@ def test_every_algorithm_is_registered_under_its_recipe_and_yaml_name(name):
     assert configure(name, TINY).algorithm == name  # the saved config names it (evaluate rebuilds it)
 
 
+def test_every_built_in_algorithm_is_exported_by_the_package():
+    import sdamarl.algorithms as package
+
+    built_in = {c for c in ALGORITHMS.values() if c.__module__.startswith("sdamarl.algorithms.")}
+    assert {c.name for c in built_in} == set(BUILT_IN)
+    for cls in built_in:
+        assert cls.__name__ in package.__all__ and getattr(package, cls.__name__) is cls, cls.__name__
+
+
 def test_a_decorated_class_registers_itself_and_an_unknown_name_is_refused():
     @register_algorithm
     class Dummy(Algorithm):
@@ -49,6 +60,95 @@ def test_a_decorated_class_registers_itself_and_an_unknown_name_is_refused():
         recipe("nope")
     with pytest.raises(ValueError, match="has no name"):
         register_algorithm(type("Nameless", (Algorithm,), {}))
+
+
+def test_a_taken_name_is_refused_naming_both_classes_and_the_first_is_kept():
+    class First(Algorithm):
+        name = "taken_for_test"
+
+    class Second(Algorithm):
+        name = "taken_for_test"
+
+    register_algorithm(First)
+    try:
+        here = f"{__name__}.test_a_taken_name_is_refused_naming_both_classes_and_the_first_is_kept.<locals>"
+        message = (
+            f"algorithm name 'taken_for_test' is already registered to {here}.First; refusing {here}.Second"
+        )
+        with pytest.raises(ValueError, match=re.escape(message)):
+            register_algorithm(Second)
+        assert get_algorithm("taken_for_test") is First
+        assert register_algorithm(First) is First  # the same class again: accepted, nothing changes
+        assert get_algorithm("taken_for_test") is First
+    finally:
+        ALGORITHMS.pop("taken_for_test", None)
+    # a subclass that inherits a built-in's name and is decorated: refused, the built-in kept
+    builtin = re.escape("'maddpg' is already registered to sdamarl.algorithms.maddpg.MADDPG; refusing ")
+    with pytest.raises(ValueError, match=builtin):
+
+        @register_algorithm
+        class Copy(MADDPG):
+            pass
+
+    assert get_algorithm("maddpg") is MADDPG
+
+
+def test_a_taken_loss_name_is_refused_and_the_first_factory_kept():
+    def first(algorithm, algo): ...
+
+    def second(algorithm, algo): ...
+
+    register_loss("step", "taken_for_test", first)
+    try:
+        taken = r"step loss 'taken_for_test' is already registered to \S+\.first; refusing \S+\.second "
+        with pytest.raises(ValueError, match=taken):
+            register_loss("step", "taken_for_test")(second)
+        assert LOSS_REGISTRIES["step"]["taken_for_test"] is first
+        register_loss("critic", "taken_for_test", second)  # another kind: another registry
+        assert LOSS_REGISTRIES["critic"]["taken_for_test"] is second
+    finally:
+        LOSS_REGISTRIES["step"].pop("taken_for_test", None)
+        LOSS_REGISTRIES["critic"].pop("taken_for_test", None)
+    with pytest.raises(ValueError, match=r"actor loss 'bc_regularised' is already registered to sdamarl\."):
+        register_loss("actor", "bc_regularised", second)
+
+
+_RELOADED = """
+from sdamarl.algorithms import Algorithm, register_algorithm, register_loss
+
+
+@register_algorithm
+class Reloaded(Algorithm):
+    name = "reloaded_for_test"
+
+
+@register_loss("step", "reloaded_for_test")
+def factory(algorithm, algo): ...
+"""
+
+
+def test_the_same_class_reloaded_replaces_itself_and_a_copy_elsewhere_is_refused(tmp_path, monkeypatch):
+    """The rule: the same ``__module__`` and ``__qualname__`` is the same definition run again (a
+    module re-imported); the newer object replaces the older. The same file under another module
+    name is another class."""
+    (tmp_path / "registry_reload_for_test.py").write_text(textwrap.dedent(_RELOADED))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        mod = importlib.import_module("registry_reload_for_test")
+        first = mod.Reloaded
+        mod = importlib.reload(mod)
+        assert mod.Reloaded is not first and mod.Reloaded.__qualname__ == first.__qualname__
+        assert get_algorithm("reloaded_for_test") is mod.Reloaded
+        assert LOSS_REGISTRIES["step"]["reloaded_for_test"] is mod.factory
+        path = tmp_path / "registry_reload_for_test.py"
+        spec = importlib.util.spec_from_file_location("another_name", path)  # a copy elsewhere
+        with pytest.raises(ValueError, match=re.escape("refusing another_name.Reloaded")):
+            spec.loader.exec_module(importlib.util.module_from_spec(spec))
+        assert get_algorithm("reloaded_for_test") is mod.Reloaded
+    finally:
+        ALGORITHMS.pop("reloaded_for_test", None)
+        LOSS_REGISTRIES["step"].pop("reloaded_for_test", None)
+        sys.modules.pop("registry_reload_for_test", None)
 
 
 def test_a_recipe_runs_only_its_own_algorithm():
@@ -108,6 +208,16 @@ def test_every_import_the_readme_and_the_docs_show_works():
         exec(line, {})  # raises ImportError naming the module or the name
 
 
+def test_the_docs_show_iddpg_s_class_as_the_module_has_it():
+    """docs/algorithms.md's "Adding an algorithm" quotes the whole IDDPG class, verbatim."""
+    doc = (ROOT / "docs" / "algorithms.md").read_text()
+    block = re.search(r"```python\n(   @register_algorithm\n   class IDDPG\(MADDPG\):.*?)   ```", doc, re.S)
+    assert block, "no IDDPG example in docs/algorithms.md"
+    quoted = textwrap.dedent(block.group(1))
+    source = (ROOT / "sdamarl" / "algorithms" / "iddpg.py").read_text()
+    assert source.endswith(quoted), quoted
+
+
 def test_the_custom_loss_example_registers_a_loss_the_recipe_builds():
     spec = importlib.util.spec_from_file_location(
         "custom_loss_example", ROOT / "recipes" / "custom_loss_example.py"
@@ -115,6 +225,9 @@ def test_the_custom_loss_example_registers_a_loss_the_recipe_builds():
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)  # registers "bc_min_q"
+    again = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(again)  # loaded again under the same module name: the same factory, accepted
+    assert resolve_loss("actor", "bc_min_q") is again.bc_min_q
     cfg = configure("sdamarl", [*TINY, "algo.actor_loss=bc_min_q", "algo.base=matd3", "algo.bc_weight=0.2"])
     from sdamarl.collect import make_env
 

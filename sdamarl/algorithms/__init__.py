@@ -14,6 +14,7 @@ import pkgutil
 
 from sdamarl.algorithms.base import Algorithm, OffPolicyAlgorithm
 from sdamarl.algorithms.dsbm import DSBM
+from sdamarl.algorithms.iddpg import IDDPG
 from sdamarl.algorithms.ma_a3c import MAA3C
 from sdamarl.algorithms.maac import MAAC
 from sdamarl.algorithms.maddpg import MADDPG, MATD3
@@ -35,6 +36,7 @@ for _module in pkgutil.iter_modules(__path__):  # every algorithm module registe
 __all__ = [
     "ALGORITHMS",
     "DSBM",
+    "IDDPG",
     "MAA3C",
     "MAAC",
     "MADDPG",

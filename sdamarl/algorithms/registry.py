@@ -6,6 +6,14 @@
   LossModule`` selectable by ``algo.<kind>_loss=<name>`` (SDA-MARL's four steps) or ``algo.loss``
   (a baseline's one update step); :func:`resolve_loss` also accepts ``"package.module:factory"``.
 
+A name is registered once. A second registration under a taken name raises ``ValueError`` naming
+the name, what holds it and what was refused, unless it is the same definition run again: the same
+``__module__`` and ``__qualname__`` (a module re-imported or reloaded, a test body that defines and
+registers a class or factory run twice); the newer object then replaces the older. A class of
+another module (a copy, a subclass reusing the name, a script run as ``__main__`` and imported by
+name too) is refused and the first registration kept: choose another name, or ``del
+ALGORITHMS[name]`` (``LOSS_REGISTRIES[kind][name]``) first to replace it on purpose.
+
 User code registers its own the same way (``recipes/custom_loss_example.py``)::
 
     from sdamarl.algorithms import register_loss
@@ -41,10 +49,35 @@ A = TypeVar("A", bound="type[Algorithm]")
 ALGORITHMS: dict[str, type[Algorithm]] = {}
 
 
+def _qualified(obj: object) -> str:
+    """``module.qualname`` of a class or function (its ``repr`` for an object without a qualname)."""
+    qualname = getattr(obj, "__qualname__", None)
+    return repr(obj) if qualname is None else f"{getattr(obj, '__module__', '?')}.{qualname}"
+
+
+def _check_free(registry: dict[str, object], name: str, new: object, what: str) -> None:
+    """Raise ``ValueError`` when ``name`` holds something other than ``new`` or a reload of it (the
+    same ``__module__`` and ``__qualname__``; an object without a qualname only as itself)."""
+    old = registry.get(name)
+    if old is None or old is new:
+        return
+    if getattr(old, "__qualname__", None) is not None and (old.__module__, old.__qualname__) == (
+        getattr(new, "__module__", None),
+        getattr(new, "__qualname__", None),
+    ):
+        return  # the same definition run again (a re-imported module): the newer one replaces it
+    raise ValueError(
+        f"{what} {name!r} is already registered to {_qualified(old)}; refusing {_qualified(new)} "
+        f"(choose another name, or delete the registered one first)"
+    )
+
+
 def register_algorithm(cls: A) -> A:
-    """Register ``cls`` under ``cls.name`` (a class decorator; user code too)."""
+    """Register ``cls`` under ``cls.name`` (a class decorator; user code too). A name taken by another
+    class is refused (``ValueError``); the same class reloaded replaces it (see the module docstring)."""
     if not cls.name:
         raise ValueError(f"{cls.__name__} has no name")
+    _check_free(ALGORITHMS, cls.name, cls, "algorithm name")
     ALGORITHMS[cls.name] = cls
     return cls
 
@@ -78,12 +111,14 @@ def register_loss(kind: str, name: str, factory: Callable[..., LossModule] | Non
 
     ``kind`` is ``"actor"``, ``"critic"``, ``"diffusion"`` or ``"diffusion_critic"`` (SDA-MARL's
     steps), or ``"step"`` (the one update step of a baseline, ``algo.loss``). Usable as a
-    decorator: ``@register_loss("actor", "td3_bc")``.
+    decorator: ``@register_loss("actor", "td3_bc")``. A name of ``kind`` taken by another factory is
+    refused (``ValueError``); the same factory reloaded replaces it (see the module docstring).
     """
     if kind not in LOSS_REGISTRIES:
         raise ValueError(f"unknown loss kind {kind!r}; allowed: {list(LOSS_REGISTRIES)}")
 
     def deco(fn):
+        _check_free(LOSS_REGISTRIES[kind], name, fn, f"{kind} loss")
         LOSS_REGISTRIES[kind][name] = fn
         return fn
 
