@@ -1,7 +1,7 @@
 """The benchmark: the paper's tables and figures over seeds, from one resumable command.
 
     python recipes/benchmark.py [preset=standard|quick|smoke|paper|paper_literal]
-        [out_dir=runs/benchmark-<preset>] [action=all|run|report|status|publish|adopt]
+        [out_dir=runs/benchmark-<preset>] [action=all|run|report|status|publish|adopt|freeze]
         [runner=local|ray] [runner.workers=2] [runner.address=auto] [seeds=[0,1,2]]
         [ledger=results] [commit=<sha>] [publish=true] [key=value ...]
 
@@ -21,14 +21,19 @@ writes ``docs/results.md`` and ``docs/figures/benchmark/``. ``action=publish`` c
 cells of a benchmark folder into the ledger (``commit=<sha>``: the commit they ran on, for cells
 made before cells recorded it); ``action=adopt adopt.source=results/<other>`` copies the cells of
 another ledger that are the same runs (equal resolved configs), so that no cell is trained twice.
-Rerunning the same command continues an interrupted benchmark (Ctrl-C or SIGTERM: the running
-cells checkpoint first). The config is ``recipes/benchmark.yaml`` + ``benchmark_<preset>.yaml``; a
-preset ``<name>_<variant>`` is merged over preset ``<name>``.
+``action=freeze`` fixes a campaign: it writes ``frozen.json`` (the code fingerprint, commit and lock
+of this clean tree, ``sdamarl.benchmark.provenance.freeze_record``) into the preset's ledger; from
+then on ``action=run`` refuses any other code or lock, and the report scores only that code's and
+lock's cells and lists any other apart. Rerunning the same command continues an interrupted
+benchmark (Ctrl-C or SIGTERM: the running cells checkpoint first). The config is
+``recipes/benchmark.yaml`` + ``benchmark_<preset>.yaml``; a preset ``<name>_<variant>`` is merged
+over preset ``<name>``.
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import shutil
 import sys
 import time
@@ -59,13 +64,21 @@ from sdamarl.benchmark.ledger import (
 from sdamarl.benchmark.ledger import adopt as adopt_cells
 from sdamarl.benchmark.ledger import publish as publish_ledger
 from sdamarl.benchmark.ledger import write_config as write_ledger_config
+from sdamarl.benchmark.provenance import (
+    FROZEN_FILE,
+    apart_reason,
+    code_version,
+    freeze_record,
+    platform_info,
+    read_frozen,
+)
 from sdamarl.benchmark.records import BenchmarkData, budget, group_scenarios, load_benchmark
 from sdamarl.benchmark.reference import write_references
 from sdamarl.benchmark.runners import RUNNERS, print_report, run_cells
 from sdamarl.config import check_choices, load_config
 
 HERE = Path(__file__).resolve().parent
-ACTIONS = ("all", "run", "report", "status", "publish", "adopt")
+ACTIONS = ("all", "run", "report", "status", "publish", "adopt", "freeze")
 #: keys that fix what a cell is: a rerun into an existing benchmark folder or ledger may not change
 #: them ("budgets": every scenario's budget, ``budgets[scenario]`` else ``total_frames``)
 FROZEN = ("budgets", "evaluations", "checkpoints", "overrides", "algorithm_overrides")
@@ -311,8 +324,45 @@ def print_drift(moved: dict[str, dict[str, Any]]) -> None:
         )
 
 
+def freeze(cfg: DictConfig) -> dict[str, Any]:
+    """``action=freeze``: the preset's ledger records the code and lock of this tree as its
+    campaign's (:func:`~sdamarl.benchmark.provenance.freeze_record`); refused when the ledger is
+    already frozen at another code or lock (delete its ``frozen.json`` by hand to start anew)."""
+    ledger = ledger_folder(cfg)
+    if ledger is None:
+        raise ValueError("bad value for 'ledger': null; action=freeze writes into a ledger (ledger=results)")
+    record, old = freeze_record(REPO), read_frozen(ledger)
+    if old is not None and (old["code"], old["lock"]) != (record["code"], record["lock"]):
+        raise ValueError(
+            f"the ledger {shown(ledger)} is frozen at code {old['code']}, lock {old['lock']}; this tree is "
+            f"code {record['code']}, lock {record['lock']}: a campaign has one code and one lock"
+        )
+    if old is None:
+        ledger.mkdir(parents=True, exist_ok=True)
+        (ledger / FROZEN_FILE).write_text(json.dumps(record, indent=2) + "\n")
+    at = f"code {record['code']} (commit {record['commit'][:10]}), lock {record['lock']}"
+    print(f"ledger {shown(ledger)}: frozen at {at}")
+    return record
+
+
+def check_frozen(ledger: Path | None) -> None:
+    """Refuse to train cells of a frozen campaign on code or a platform other than its own."""
+    frozen = read_frozen(ledger)
+    if frozen is None:
+        return
+    here = code_version(REPO)
+    why = apart_reason(here and {**here, "earlier": None}, platform_info(REPO), frozen)
+    if why:
+        raise ValueError(
+            f"the ledger {shown(ledger)} is a campaign frozen at code {frozen['code']}, lock "
+            f"{frozen['lock']}; this tree has {why}: run it from the frozen commit "
+            f"{frozen['commit'][:10]} with the lock installed"
+        )
+
+
 def run(root: Path, cfg: DictConfig) -> list[dict]:
     ledger = ledger_folder(cfg)
+    check_frozen(ledger)
     planned = plan_cells(cfg)
     cells = [c for c in planned if ledger is None or not in_ledger(ledger, c)]
     if len(cells) < len(planned):
@@ -500,6 +550,9 @@ def main(argv: list[str]) -> None:
         publish(root, cfg)
     if cfg.action == "adopt":
         adopt(cfg)
+    if cfg.action == "freeze":
+        freeze(cfg)
+        return
     if cfg.action in ("all", "run"):
         run(root, cfg)
     if cfg.action in ("all", "report"):

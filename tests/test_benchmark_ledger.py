@@ -39,12 +39,15 @@ from sdamarl.benchmark.ledger import (
     publish,
 )
 from sdamarl.benchmark.provenance import (
+    FROZEN_FILE,
     code_version,
+    freeze_record,
     is_older,
     lock_hash,
     lock_pins,
     newest,
     platform_info,
+    read_frozen,
     resumed_on,
 )
 from sdamarl.benchmark.records import BenchmarkData, CellRecord, cell_folder
@@ -585,6 +588,125 @@ def test_a_cell_on_older_code_is_marked_in_the_report(tmp_path):
         "Seeds run on older code than the newest of the benchmark's cells: MATD3 2v1 (1)"
         in (results / "tables_main.md").read_text()
     )
+
+
+def _frozen_fixture(tmp_path: Path) -> Path:
+    """The fixture ledger as a campaign frozen at its cells' code and a lock ``L1`` they all ran on."""
+    ledger = tmp_path / "ledger"
+    shutil.copytree(FIXTURE, ledger)
+    cells = sorted((ledger / "smoke").glob("*/*/seed*/cell.json"))
+    for path in cells:
+        info = json.loads(path.read_text())
+        info["platform"] = {**(info.get("platform") or {}), "lock": "L1", "lock_installed": True}
+        path.write_text(json.dumps(info))
+    code = json.loads(cells[0].read_text())["code"]
+    frozen = {
+        "code": code["code"], "commit": code["commit"], "commit_time": code["commit_time"], "lock": "L1",
+        "platform": {"cpu": "Some CPU", "python": "3.11.7", "torch": "2.16.0"},
+    }  # fmt: skip
+    (ledger / "smoke" / FROZEN_FILE).write_text(json.dumps(frozen))
+    return ledger
+
+
+def test_a_frozen_campaign_scores_only_its_code_and_lock_and_lists_the_rest_apart(tmp_path):
+    ledger = _frozen_fixture(tmp_path)
+    for group, change in (("matd3", {"code": {"code": "0ther"}}), ("maddpg", {"platform": {"lock": "L2"}})):
+        path = ledger / "smoke" / group / "2v1" / "seed0" / "cell.json"
+        info = json.loads(path.read_text())
+        for key, value in change.items():
+            info[key] = {**info[key], **value}
+        path.write_text(json.dumps(info))
+    cfg = bench.configure([*REPORT_ARGV, f"ledger={ledger}"])
+    data = load_ledger(ledger / "smoke", cfg)
+    apart = {f"{r.group}/{r.seed}": r.apart for r in data.records if r.status == "apart"}
+    assert apart == {
+        "matd3/0": "code 0ther, not the campaign's 8ba5fe8802e6",
+        "maddpg/0": "lock L2, not the campaign's L1",
+    }
+    assert not any(r.done for r in data.records if r.status == "apart")  # never scored
+    assert data.scores("matd3", "2v1", "tracking_accuracy") == [] and data.cells("matd3", "2v1") == []
+    assert [r.status for r in data.cells("matd3", "2v1", done_only=False)] == ["apart"]
+    text = (_report(tmp_path / "out", ledger=ledger) / "results.md").read_text()
+    assert "12 finished, 0 pending, 0 failed, 2 apart (not of the campaign) (of 14)" in text
+    assert "**Campaign, frozen**: every cell scored here ran on code `8ba5fe8802e6`" in text
+    assert "with lock `L1` (python 3.11.7, torch 2.16.0; frozen on Some CPU)" in text
+    assert (
+        "2 finished cells are apart: " in text and "maddpg/2v1/seed0 (lock L2, not the campaign's L1)" in text
+    )
+    (ledger / "smoke" / FROZEN_FILE).unlink()  # not a campaign: every cell counts, nothing is apart
+    text = (_report(tmp_path / "out2", ledger=ledger) / "results.md").read_text()
+    assert "14 finished, 0 pending, 0 failed (of 14)" in text and "Campaign" not in text
+
+
+def _git_tree(repo: Path, lock: str) -> None:
+    import subprocess
+
+    for folder in ("sdamarl", "envs", "recipes"):
+        (repo / folder).mkdir(parents=True)
+        (repo / folder / "x.py").write_text("x = 1\n")
+    (repo / "requirements.lock").write_text(lock)
+    for args in (
+        ["init", "-q"],
+        ["add", "."],
+        ["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c"],
+    ):
+        subprocess.run(["git", "-C", str(repo), *args], check=True)
+
+
+def test_freeze_records_a_clean_tree_on_the_locks_builds_and_refuses_otherwise(tmp_path):
+    import torch
+    import torchrl
+
+    info = platform_info()
+    pins = (
+        "".join(
+            f"{name}=={version}\n"
+            for name, version in (
+                ("torch", torch.__version__.split("+")[0]),
+                ("torchrl", torchrl.__version__),
+            )
+        )
+        + f"tensordict=={info['tensordict']}\n"
+    )
+    repo = tmp_path / "repo"
+    _git_tree(repo, pins)
+    record = freeze_record(repo)
+    assert record["code"] == code_version(repo)["code"] and record["lock"] == lock_hash(repo)
+    assert record["commit"] == code_version(repo)["commit"] and record["platform"]["torch"] == info["torch"]
+    (repo / "sdamarl" / "x.py").write_text("x = 2\n")  # uncommitted code
+    with pytest.raises(ValueError, match="uncommitted changes under sdamarl/, envs/, recipes/"):
+        freeze_record(repo)
+    other = tmp_path / "other"
+    _git_tree(other, pins.replace(f"torchrl=={torchrl.__version__}", "torchrl==0.0.1"))
+    with pytest.raises(
+        ValueError, match=f"installed torch .*torchrl {torchrl.__version__}.*pins .*torchrl 0.0.1"
+    ):
+        freeze_record(other)
+
+
+def test_action_freeze_writes_the_ledgers_campaign_once_and_run_refuses_other_code(tmp_path, monkeypatch):
+    ledger = tmp_path / "ledger"
+    cfg = bench.configure(["preset=smoke", f"ledger={ledger}", "action=freeze"])
+    record = {"code": "c0de", "commit": "a" * 40, "commit_time": "2026-12-24", "lock": "L1", "platform": {}}
+    monkeypatch.setattr(bench, "freeze_record", lambda repo: dict(record))
+    assert bench.freeze(cfg) == record and read_frozen(ledger / "smoke") == record
+    assert bench.freeze(cfg) == record  # the same code again: nothing changes
+    monkeypatch.setattr(bench, "freeze_record", lambda repo: {**record, "code": "new"})
+    with pytest.raises(ValueError, match="frozen at code c0de, lock L1; this tree is code new, lock L1"):
+        bench.freeze(cfg)
+    assert read_frozen(ledger / "smoke") == record  # refused: the campaign's file is untouched
+    here = {"code": "c0de", "dirty": False, "commit": "a" * 40}
+    monkeypatch.setattr(bench, "code_version", lambda repo: here)
+    monkeypatch.setattr(bench, "platform_info", lambda repo: {"lock": "L1", "lock_installed": True})
+    bench.check_frozen(ledger / "smoke")  # the campaign's own code and lock: allowed
+    monkeypatch.setattr(bench, "code_version", lambda repo: {**here, "code": "new"})
+    with pytest.raises(ValueError, match="this tree has code new, not the campaign's c0de: run it from"):
+        bench.check_frozen(ledger / "smoke")
+    run_cfg = bench.configure(["preset=smoke", f"ledger={ledger}", f"out_dir={tmp_path / 'b'}", "action=run"])
+    with pytest.raises(ValueError, match="is a campaign frozen at code c0de"):
+        bench.run(tmp_path / "b", run_cfg)  # refused before any cell trains
+    assert not (tmp_path / "b" / "cells").exists()
+    bench.check_frozen(tmp_path / "not-frozen")  # no campaign: nothing to check
 
 
 def test_publish_true_writes_the_docs_from_the_ledger(tmp_path):

@@ -693,6 +693,27 @@ def _display_path(path: Path) -> str:
         return Path(path).name
 
 
+def _campaign_lines(data: BenchmarkData) -> list[str]:
+    """A frozen campaign's header (``action=freeze``): the code, lock and platform every scored cell
+    ran on, and the finished cells of other code or platform, listed apart with their reason."""
+    f = data.frozen
+    if not f:
+        return []
+    p = f.get("platform", {})
+    builds = ", ".join(f"{k} {p[k]}" for k in ("python", "torch", "torchrl", "tensordict") if k in p)
+    lines = [
+        f"- **Campaign, frozen**: every cell scored here ran on code `{f['code']}` (commit "
+        f"`{f['commit'][:10]}`, {(f.get('commit_time') or '')[:10]}) with lock `{f['lock']}` "
+        f"({builds}; frozen on {p.get('cpu', 'an unrecorded CPU')}); a cell of other code or lock is "
+        "listed apart, never scored."
+    ]
+    apart = [r for r in data.records if r.status == "apart"]
+    if apart:
+        names = "; ".join(f"{r.group}/{r.scenario}/seed{r.seed} ({r.apart})" for r in apart)
+        lines.append(f"- {len(apart)} finished cells are apart: {names}.")
+    return lines
+
+
 def _code_lines(data: BenchmarkData) -> list[str]:
     """Provenance: the newest code the finished cells ran on, and the cells run on older code,
     with uncommitted changes, or with no recorded commit (``sdamarl.benchmark.provenance``)."""
@@ -766,8 +787,11 @@ def write_results_md(
         f"scenarios: {', '.join(data.scenarios)}"
         + "".join(f"; `{st}`: {', '.join(data.study_scenarios(st))}" for st in data.studies if st != "main")
         + ".",
+        *_campaign_lines(data),
         f"- Cells: {status.count('done')} finished, {status.count('pending')} pending, "
-        f"{status.count('failed')} failed (of {len(status)}); reference rows for "
+        f"{status.count('failed')} failed"
+        + (f", {status.count('apart')} apart (not of the campaign)" if data.frozen else "")
+        + f" (of {len(status)}); reference rows for "
         f"{', '.join(sorted(data.references)) or 'no scenario'}.",
         f"- Bootstrap: {reps} replicates, seed {seed}, 95 % intervals; exact permutation tests, one-sided "
         f"at {ALPHA:g} after Holm's correction over each claim's pairs.",

@@ -38,7 +38,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from sdamarl.benchmark.cells import REPO, Cell, cell_state, read_json
 from sdamarl.benchmark.diagnosis import TRAIN_FILE, train_summary
-from sdamarl.benchmark.provenance import code_version
+from sdamarl.benchmark.provenance import code_version, read_frozen
 from sdamarl.benchmark.records import BenchmarkData, benchmark_data, budget, cell_folder
 from sdamarl.config import BEFORE_IT_EXISTED
 from sdamarl.loggers import flat_hparams
@@ -406,7 +406,12 @@ def load_ledger(ledger: str | Path, cfg: DictConfig) -> BenchmarkData:
     ledger = Path(ledger)
     codes = [read_json(p).get("code") for p in sorted(ledger.glob("*/*/seed*/cell.json"))]
     return benchmark_data(
-        cfg, ledger, lambda g, sc, s: ledger_cell(ledger, g, sc, s), ledger / "reference", codes
+        cfg,
+        ledger,
+        lambda g, sc, s: ledger_cell(ledger, g, sc, s),
+        ledger / "reference",
+        codes,
+        frozen=read_frozen(ledger),
     )
 
 
@@ -422,4 +427,4 @@ def merged_data(root: str | Path, ledger: str | Path | None, cfg: DictConfig) ->
                 return own
         return cell_folder(root, group, scenario, seed)
 
-    return benchmark_data(cfg, root, folder_of, root / "reference")
+    return benchmark_data(cfg, root, folder_of, root / "reference", frozen=read_frozen(ledger))

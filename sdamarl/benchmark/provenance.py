@@ -15,6 +15,11 @@ when its training process starts:
   fingerprint then does not say exactly what ran); ``None`` where unknown (a commit given by hand).
 - ``earlier``: the commits of earlier pieces of a cell resumed on other code (absent otherwise).
 
+**A frozen campaign.** ``action=freeze`` writes :data:`FROZEN_FILE` into a preset's ledger
+(:func:`freeze_record`: the fingerprint, commit and lock of a clean tree on the lock's builds); from
+then on the benchmark refuses to train a cell of that preset on any other code or lock, and its
+report scores only the cells of that code and lock, listing any other apart (:func:`apart_reason`).
+
 Beside ``code``, ``cell.json`` records :func:`platform_info`: the CPU model, the Python and
 library builds, and the lock (``requirements.lock``, the exact versions runs install): its hash
 (``lock``) and whether the installed torch, torchrl and tensordict are the ones it pins
@@ -32,6 +37,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import json
 import platform
 import subprocess
 from collections.abc import Iterable, Mapping
@@ -40,13 +46,17 @@ from typing import Any
 
 __all__ = [
     "CODE_PATHS",
+    "FROZEN_FILE",
     "LOCK_FILE",
+    "apart_reason",
     "code_version",
+    "freeze_record",
     "is_older",
     "lock_hash",
     "lock_pins",
     "newest",
     "platform_info",
+    "read_frozen",
     "resumed_on",
 ]
 
@@ -56,6 +66,8 @@ CODE_PATHS = ("sdamarl", "envs", "recipes")
 LOCK_FILE = "requirements.lock"
 #: the builds that decide a cell's floating-point results, checked against the lock's pins
 LOCKED_BUILDS = ("torch", "torchrl", "tensordict")
+#: in a preset's ledger: the code and lock its campaign is frozen at (``action=freeze``)
+FROZEN_FILE = "frozen.json"
 
 
 def _git(repo: Path, *args: str) -> str | None:
@@ -176,3 +188,72 @@ def is_older(version: Mapping[str, Any] | None, newest_version: Mapping[str, Any
     if not version or not newest_version:
         return False
     return version.get("code") != newest_version.get("code") or bool(version.get("earlier"))
+
+
+def freeze_record(repo: str | Path) -> dict[str, Any]:
+    """What a campaign is frozen at: ``code``, ``commit``, ``commit_time`` (:func:`code_version` of
+    ``repo``'s HEAD), ``lock`` (:func:`lock_hash`) and the ``platform`` it is frozen on
+    (:func:`platform_info`, for the report's header). Refused (ValueError naming what is wrong)
+    unless the tree is clean under :data:`CODE_PATHS`, has a lock, and runs the lock's builds."""
+    code = code_version(repo)
+    if code is None:
+        raise ValueError(f"{str(repo)!r} is not a git checkout: a campaign is frozen at a commit")
+    if code["dirty"] is not False:
+        raise ValueError(
+            f"the tree has uncommitted changes under {', '.join(f'{p}/' for p in CODE_PATHS)} "
+            f"(dirty={code['dirty']!r}): commit them first, a campaign is frozen at a commit"
+        )
+    info = platform_info(repo)
+    if info["lock"] is None:
+        raise ValueError(f"no {LOCK_FILE} in {str(repo)!r}: a campaign is frozen at a lock")
+    if info["lock_installed"] is not True:
+        found = ", ".join(f"{b} {info[b]}" for b in LOCKED_BUILDS)
+        pins = lock_pins(repo)
+        wanted = ", ".join(f"{b} {pins.get(b)}" for b in LOCKED_BUILDS)
+        raise ValueError(f"installed {found}; {LOCK_FILE} pins {wanted}: install from the lock first")
+    platform_keys = ("cpu", "machine", "python", *LOCKED_BUILDS)
+    return {
+        "code": code["code"],
+        "commit": code["commit"],
+        "commit_time": code["commit_time"],
+        "lock": info["lock"],
+        "platform": {k: info[k] for k in platform_keys},
+    }
+
+
+def read_frozen(ledger: str | Path | None) -> dict[str, Any] | None:
+    """The :data:`FROZEN_FILE` of a preset's ledger, None when it has none (or no ledger)."""
+    if ledger is None:
+        return None
+    path = Path(ledger) / FROZEN_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def apart_reason(
+    code: Mapping[str, Any] | None, platform: Mapping[str, Any] | None, frozen: Mapping[str, Any]
+) -> str | None:
+    """Why a cell that ran on ``code`` and ``platform`` (its ``cell.json``'s) is not of the campaign
+    ``frozen`` (:func:`freeze_record`), or None when it is: the same fingerprint, no piece trained
+    on other code (``earlier``), no uncommitted changes, the same lock, the lock's builds.
+
+    >>> frozen = {"code": "aaa", "lock": "111"}
+    >>> apart_reason({"code": "aaa", "dirty": False}, {"lock": "111", "lock_installed": True}, frozen)
+    >>> apart_reason({"code": "bbb", "dirty": False}, {"lock": "111", "lock_installed": True}, frozen)
+    "code bbb, not the campaign's aaa"
+    >>> apart_reason({"code": "aaa", "dirty": False}, {"lock": "222", "lock_installed": True}, frozen)
+    "lock 222, not the campaign's 111"
+    """
+    if not code:
+        return "no recorded code"
+    if code.get("code") != frozen["code"]:
+        return f"code {code.get('code')}, not the campaign's {frozen['code']}"
+    if code.get("earlier"):
+        return "partly trained on other code (resumed)"
+    if code.get("dirty") is not False:
+        return "uncommitted changes"
+    platform = platform or {}
+    if platform.get("lock") != frozen["lock"]:
+        return f"lock {platform.get('lock')}, not the campaign's {frozen['lock']}"
+    if platform.get("lock_installed") is not True:
+        return "builds other than the lock's"
+    return None

@@ -39,7 +39,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from sdamarl.benchmark.provenance import is_older, newest
+from sdamarl.benchmark.provenance import apart_reason, is_older, newest
 
 __all__ = [
     "BenchmarkData",
@@ -77,12 +77,14 @@ class CellRecord:
     scenario: str
     seed: int
     folder: Path
-    status: str  # "done" | "failed" | "pending" (not run, or interrupted: resumable)
+    status: str  # "done" | "failed" | "pending" (not run, or interrupted: resumable) | "apart"
     metrics: dict[str, Any] | None = None  # metrics.json: last evaluation (flat) + mean_last_3
     curve: list[dict[str, float]] | None = None  # curve.json: every evaluation, with frames, wall_s
     robustness: dict[str, dict[str, float]] | None = None  # robustness.json
     wall_s: float | None = None  # wall time of the cell's training process (cell.json)
     code: dict[str, Any] | None = None  # cell.json's "code": what it ran on (provenance.code_version)
+    platform: dict[str, Any] | None = None  # cell.json's "platform" (provenance.platform_info)
+    apart: str | None = None  # why a finished cell is not of its frozen campaign (status "apart")
 
     @property
     def done(self) -> bool:
@@ -124,6 +126,7 @@ class BenchmarkData:
     budgets: dict[str, int] = field(default_factory=dict)  # scenario -> frames per cell (else total_frames)
     seeds_of: dict[str, list[int]] = field(default_factory=dict)  # scenario -> its seeds (else seeds)
     newest_code: dict[str, Any] | None = None  # the newest code of its cells (provenance.newest)
+    frozen: dict[str, Any] | None = None  # the campaign's code and lock (provenance.freeze_record)
 
     def frames(self, scenario: str) -> int:
         """The frame budget of a cell on ``scenario``."""
@@ -230,6 +233,7 @@ def read_cell(folder: Path, group: str, scenario: str, seed: int) -> CellRecord:
         robustness=_json(folder / "robustness.json"),
         wall_s=None if wall is None or (isinstance(wall, float) and math.isnan(wall)) else float(wall),
         code=cell.get("code"),
+        platform=cell.get("platform"),
     )
 
 
@@ -263,10 +267,13 @@ def benchmark_data(
     folder_of: Callable[[str, str, int], Path],
     reference: Path,
     codes: Iterable[dict[str, Any] | None] | None = None,
+    frozen: dict[str, Any] | None = None,
 ) -> BenchmarkData:
     """Every cell that ``cfg`` (a benchmark config) plans, read from ``folder_of(group, scenario,
     seed)``, and the reference rows in ``reference/<scenario>/metrics.json``. The newest code (what
-    marks a cell older) is the newest of ``codes`` (default: of these finished cells')."""
+    marks a cell older) is the newest of ``codes`` (default: of these finished cells'). With
+    ``frozen`` (a campaign's :func:`~sdamarl.benchmark.provenance.freeze_record`), a finished cell
+    of other code or lock is ``"apart"`` (its reason in ``apart``): listed, never scored."""
     groups = groups_from_config(cfg)
     studies = {s: list(g) for s, g in cfg.studies.items() if g}  # an empty study is left out
     scenarios, seeds = list(cfg.scenarios), [int(s) for s in cfg.seeds]
@@ -276,6 +283,10 @@ def benchmark_data(
         for sc in scs
         for seed in scenario_seeds(cfg, sc)
     ]
+    for r in records if frozen else ():
+        r.apart = apart_reason(r.code, r.platform, frozen) if r.done else None
+        if r.apart:
+            r.status = "apart"
     per_study = {s: study_scenarios(cfg, s) for s in studies}
     every = list(dict.fromkeys([*scenarios, *(s for ss in per_study.values() for s in ss)]))
     refs = {}
@@ -289,6 +300,7 @@ def benchmark_data(
         budgets={sc: budget(cfg, sc) for sc in every},
         seeds_of={sc: scenario_seeds(cfg, sc) for sc in own_seeds},
         newest_code=newest(r.code for r in records if r.done) if codes is None else newest(codes),
+        frozen=frozen,
     )  # fmt: skip
 
 
