@@ -7,6 +7,7 @@ threads: null            # torch.set_num_threads; null keeps torch's default
 compile: false           # torch.compile each update step's loss forward (its backward too); docs/performance.md
 compile_mode: default    # with compile=true: default | reduce-overhead (CUDA graphs on a GPU) | max-autotune | max-autotune-no-cudagraphs
 precision: fp32          # fp32 | bf16: every update's loss forward under bf16 autocast, fp32 weights and Adam (docs/performance.md)
+update_path: fast        # fast | module: off-policy losses as plain tensor ops over the loss module's weights (sdamarl/tensor_losses.py), or TorchRL's module forward (docs/performance.md)
 out_dir: null            # default: runs/<algorithm>-<scenario>-<time>
 resume: null             # a run folder: continue from its last checkpoint
 stop_at: null            # frames: checkpoint and stop there, as if interrupted (resume later)

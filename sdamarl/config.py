@@ -168,4 +168,8 @@ BEFORE_IT_EXISTED: dict[str, Any] = {
     "harvest": {"store": "labelled"},  # 9798913
     "eval": {"video": False, "video_fps": 20},  # filming off: no metric reads it
     "precision": "fp32",  # every update ran in fp32 before bf16 autocast was a choice
+    # the module path ran then, and the fast path gives it bit for bit (the same ops in the same
+    # order, fp32 or bf16: tests/test_tensor_losses.py) for every algorithm it covers, eager
+    # (compile=false, as every ledger cell ran); the other algorithms do not read update_path
+    "update_path": "fast",
 }

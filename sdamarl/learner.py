@@ -19,7 +19,12 @@ learning rate and its own period, e.g. a delayed actor). The :class:`Learner` ru
 - a ``state_dict`` of every loss module (parameters and targets), optimiser and counter;
 - ``precision="bf16"``: each loss forward under ``torch.autocast(dtype=torch.bfloat16)`` (the
   matrix products in bf16, on CPUs with AVX-512 BF16 or AMX and on GPUs), with fp32 parameters,
-  gradients and optimiser state (docs/performance.md, "bf16").
+  gradients and optimiser state (docs/performance.md, "bf16");
+- a step's loss computed another way (``UpdateStep.forward``, e.g. :mod:`sdamarl.tensor_losses`:
+  TorchRL's losses as plain tensor ops over the loss module's own parameters): the learner calls
+  it instead of the loss module, told which ``loss_*`` keys the objectives due on this call sum,
+  so it may skip the others (MATD3's delayed actor); everything else (optimisers, targets,
+  state) stays the loss module's.
 
 Example:
     >>> import torch
@@ -51,6 +56,7 @@ from torchrl.objectives import LossModule
 
 __all__ = [
     "PRECISIONS",
+    "UPDATE_PATHS",
     "Learner",
     "Objective",
     "UpdateStep",
@@ -138,6 +144,15 @@ class UpdateStep:
             (Alg. 3 line 17: the source-1 rows of B); the step is skipped when none are left.
         priorities: write the batch's ``td_error`` back to the buffer (through ``on_priorities``).
         after: optional hook ``(step_output) -> None`` run after its optimisers stepped (EMA...).
+        forward: optional ``(batch, needed=...) -> outputs``: the step's loss computed another way
+            (:func:`sdamarl.tensor_losses.tensor_loss`), called instead of ``loss`` (compiled and
+            autocast as it would be). It returns what ``loss`` returns that the learner uses (a
+            TensorDict or a mapping: the ``loss_*`` keys, scalar diagnostics) and writes the
+            priorities into the batch as ``loss`` does. ``needed`` is the frozenset of the
+            ``loss_*`` keys the objectives due on this call sum (``None``: every key, when a due
+            objective sums all of them): a loss outside it may be left out (the learner neither
+            back-propagates nor requires it); the gradients must reach ``loss``'s own parameters
+            (the ones the objectives hold). Set it before the :class:`Learner` is built.
     """
 
     name: str
@@ -149,6 +164,7 @@ class UpdateStep:
     rows: Callable[[TensorDictBase], TensorDictBase] | None = None
     priorities: bool = False
     after: Callable[[TensorDictBase], None] | None = None
+    forward: Callable[..., TensorDictBase | Mapping[str, torch.Tensor]] | None = None
     calls: int = field(default=0, init=False)
 
 
@@ -157,6 +173,9 @@ FUSED_ADAM_DEVICES = ("cpu", "cuda")
 COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 #: the precisions of a loss forward: fp32, or bf16 autocast over fp32 master weights
 PRECISIONS = ("fp32", "bf16")
+#: how an off-policy step computes its loss (``update_path``): "fast", TorchRL's loss as plain tensor
+#: ops (:mod:`sdamarl.tensor_losses`, where it covers the loss), or "module", the loss module's forward
+UPDATE_PATHS = ("fast", "module")
 
 
 def make_adam(params: Sequence[torch.Tensor], lr: float) -> torch.optim.Adam:
@@ -187,8 +206,9 @@ class Learner:
             ``priorities=True``.
         lr_scale: multiplies every objective's learning rate (``algo.lr_scale``: one knob that
             scales an algorithm's rates together, the benchmark's tuning sweep).
-        compile: run each step's loss module under ``torch.compile`` (its backward compiled by
-            AOTAutograd); the same losses and parameters as eager.
+        compile: run each step's loss module (or its ``forward`` when set) under
+            ``torch.compile`` (its backward compiled by AOTAutograd); the same losses and
+            parameters as eager.
         compile_mode: ``torch.compile``'s mode, one of :data:`COMPILE_MODES`
             ("reduce-overhead": CUDA graphs on a GPU; on CPU the same as "default").
         precision: one of :data:`PRECISIONS`: "bf16" runs each loss forward under bf16 autocast
@@ -243,6 +263,10 @@ class Learner:
                 opts = {owner[i] for i in ids if i in owner}
                 for name in opts:
                     self._targets[name].append((loss, net))
+        #: per optimiser, the (targets, sources) its soft updates lerp, as one list each (read once:
+        #: the loss modules' tensors are these objects for good, updated in place by the
+        #: optimisers, the soft updates and load_state_dict)
+        self._lerp = {name: _lerp_lists(pairs) for name, pairs in self._targets.items()}
         self.updates = 0
         self.precision = precision
         #: autocast device of each step (its loss module's first parameter's), for precision="bf16"
@@ -251,10 +275,15 @@ class Learner:
         self.compiled = bool(compile)
         if compile:  # several objectives back-propagate one forward (retain_graph): no donated buffers
             torch._functorch.config.donated_buffer = False
+        #: the steps computed by their ``forward`` (told what is ``needed``), not their loss module
+        self._own_forward = {s.name for s in self.steps if s.forward is not None}
+        forwards = {s.name: s.loss if s.forward is None else s.forward for s in self.steps}
         self._forward = {
-            s.name: torch.compile(s.loss, dynamic=False, mode=compile_mode) if compile else s.loss
-            for s in self.steps
+            name: torch.compile(f, dynamic=False, mode=compile_mode) if compile else f
+            for name, f in forwards.items()
         }
+        #: per step and due objectives, the loss keys they sum (what a step's ``forward`` needs)
+        self._needed: dict[tuple[str, tuple[str, ...]], frozenset[str] | None] = {}
 
     def losses(self) -> dict[str, LossModule]:
         """Every loss module by the name of its step."""
@@ -282,20 +311,25 @@ class Learner:
                     continue
             due = [(n, o) for n, o in step.objectives.items() if step.calls % o.every == 0]
             bf16 = self.precision == "bf16"
+            forward = self._forward[step.name]
             with (
                 torch.set_grad_enabled(torch.is_grad_enabled() and bool(due)),  # nothing to step: no
                 torch.autocast(self._device[step.name], dtype=torch.bfloat16, enabled=bf16),  # graph
-            ):
-                out = self._forward[step.name](batch)  # (a TD-error-only step, critic_td)
+            ):  # (a TD-error-only step, critic_td)
+                if step.name in self._own_forward:
+                    out = forward(batch, needed=self.needed(step, due))
+                else:
+                    out = forward(batch)
             loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
             grads = []
             for i, (name, obj) in enumerate(due):  # every gradient first: the losses of one forward
                 keys = loss_keys if obj.keys is None else list(obj.keys)  # may share a graph
                 missing = [k for k in keys if k not in loss_keys]
                 if missing:
+                    what = f"{step.forward!r}" if step.name in self._own_forward else type(step.loss).__name__
                     raise KeyError(
                         f"objective {name!r} of step {step.name!r} sums {missing}, which "
-                        f"{type(step.loss).__name__} does not output; it outputs {loss_keys}"
+                        f"{what} does not output; it outputs {loss_keys}"
                     )
                 total = sum(out[k] for k in keys)
                 g = torch.autograd.grad(total, obj.params, retain_graph=i < len(due) - 1, allow_unused=True)
@@ -308,8 +342,10 @@ class Learner:
                     torch.nn.utils.clip_grad_norm_(obj.params, float(self.grad_clip), foreach=True)
                 opt.step()
                 opt.zero_grad(set_to_none=True)
-                for module, net in self._targets[name]:
-                    soft_update_(module, net, self.tau)
+                followers, followed = self._lerp[name]  # soft_update_ of each target that follows it
+                if followers:
+                    with torch.no_grad():
+                        torch._foreach_lerp_(followers, followed, self.tau)
             step.calls += 1
             if step.priorities and self.on_priorities is not None:
                 self.on_priorities(batch)
@@ -320,6 +356,16 @@ class Learner:
                     log[f"{step.name}/{k}"] = v.detach().float().reshape(())
         self.updates += 1
         return log
+
+    def needed(self, step: UpdateStep, due: Sequence[tuple[str, Objective]]) -> frozenset[str] | None:
+        """The ``loss_*`` keys the ``due`` objectives of ``step`` sum (``None``: every key, when one
+        of them sums all): what :attr:`UpdateStep.forward` is told it must output."""
+        cache = (step.name, tuple(n for n, _ in due))
+        if cache not in self._needed:
+            self._needed[cache] = (
+                None if any(o.keys is None for _, o in due) else frozenset(k for _, o in due for k in o.keys)
+            )
+        return self._needed[cache]
 
     # -------------------------------------------------------------- checkpoint
     def modules(self) -> dict[str, nn.Module]:
@@ -342,6 +388,22 @@ class Learner:
         for s in self.steps:
             s.calls = int(state["calls"][s.name])
         self.updates = int(state["updates"])
+
+
+def _lerp_lists(pairs: Sequence[tuple[LossModule, str]]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """The target and source tensors that :func:`soft_update_` lerps for each ``(loss, network)``,
+    concatenated (one ``_foreach_lerp_`` for all of an optimiser's targets)."""
+    targets, sources = [], []
+    for loss, network in pairs:
+        target = getattr(loss, f"target_{network}_params", None)
+        if target is None:
+            continue
+        source = getattr(loss, f"{network}_params").flatten_keys()
+        target = target.flatten_keys()
+        keys = [k for k in source.keys() if isinstance(target.get(k), torch.Tensor)]
+        targets += [target[k] for k in keys]
+        sources += [source[k] for k in keys]
+    return targets, sources
 
 
 def mean_logs(logs: Iterable[Mapping[str, torch.Tensor]]) -> dict[str, float]:

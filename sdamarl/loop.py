@@ -35,7 +35,7 @@ from sdamarl.checkpoint import load_checkpoint, rng_state, save_checkpoint, seed
 from sdamarl.collect import make_env
 from sdamarl.config import BEFORE_IT_EXISTED, check_choices, load_config, run_dir, save_config
 from sdamarl.evaluation import batch_stats, evaluate, final_metrics, format_table
-from sdamarl.learner import PRECISIONS, mean_logs
+from sdamarl.learner import PRECISIONS, UPDATE_PATHS, mean_logs
 from sdamarl.loggers import LOGGER_BACKENDS, flat_hparams, make_logger, progress_bar
 from sdamarl.video import EvalFilm
 
@@ -57,6 +57,7 @@ COMMON_CHOICES = {
     "env.scenario": tuple(SCENARIOS),
     "logger.backend": LOGGER_BACKENDS,
     "precision": PRECISIONS,
+    "update_path": UPDATE_PATHS,
 }
 
 

@@ -33,6 +33,7 @@ from sdamarl.config import check_choices
 from sdamarl.learner import Learner, Objective, UpdateStep, params
 from sdamarl.networks import make_critic, make_ddpg_actor
 from sdamarl.replay import SourceTaggedReplayBuffer
+from sdamarl.tensor_losses import tensor_loss
 
 __all__ = [
     "COMMON_CHOICES",
@@ -252,7 +253,13 @@ class OffPolicyAlgorithm(Algorithm):
     def actor_critic_step(self, loss: Any, actor_every: int = 1) -> UpdateStep:
         """One update step of an actor-critic loss: a critic optimiser on its critic keys, an actor
         optimiser on its actor keys (every ``actor_every`` calls), a temperature optimiser on
-        ``loss_alpha`` when the loss learns one; priorities from its ``td_error``."""
+        ``loss_alpha`` when the loss learns one; priorities from its ``td_error``.
+
+        With ``update_path=fast`` (``recipes/defaults.yaml``) the step's loss is computed by
+        :func:`sdamarl.tensor_losses.tensor_loss` of ``loss`` (the same arithmetic as plain tensor
+        ops over ``loss``'s own parameters) where it reproduces ``loss``'s configuration; a loss
+        swapped in by ``algo.loss`` (the user's), or one it does not cover, runs its own forward
+        (as with ``update_path=module``)."""
         a = self.algo
         lr = float(a.lr)
         objectives = {
@@ -268,7 +275,13 @@ class OffPolicyAlgorithm(Algorithm):
         }
         if "loss_alpha" in loss.out_keys and getattr(loss, "log_alpha", None) is not None:
             objectives["alpha"] = Objective([loss.log_alpha], float(a.get("alpha_lr") or lr), ["loss_alpha"])
-        return UpdateStep(self.name, loss, objectives, priorities=True)
+        return UpdateStep(self.name, loss, objectives, priorities=True, forward=self.fast_forward(loss))
+
+    def fast_forward(self, loss: Any) -> Any:
+        """The tensor forward of ``loss`` under ``update_path=fast`` (None: the module's forward)."""
+        if str(self.cfg.get("update_path", "module")) != "fast" or self.algo.get("loss") is not None:
+            return None
+        return tensor_loss(loss)
 
     def make_buffer(self) -> SourceTaggedReplayBuffer:
         return make_replay_buffer(self.cfg.replay, self.algo.batch_size, self.cfg.seed, self.device)
