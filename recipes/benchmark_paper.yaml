@@ -47,3 +47,7 @@ algorithm_overrides:
 runner:
   workers: 1
   threads: null
+groups:
+  # w/o supervision has no labels, so no source-1 rows in B for Alg. 3 line 17: its diffusion agents
+  # learn from the whole of B (algo.diffusion_batch=null), the one reading that trains them at all
+  sdamarl_no_supervision: {label: w/o supervision, algorithm: sdamarl, overrides: [algo.supervised=false, algo.bc_ratio=null, algo.diffusion_batch=null]}
